@@ -1,0 +1,43 @@
+# hrljax: every target creates the virtual environment and installs the project on first use.
+#   make train   [BODY=ball] [AGENT=hrl] [STEPS=N] [SEED=N] [RUN=dir] [ARGS="--flag value ..."]
+#   make transfer SRC=ball DST=ant [CKPT=run dir] [HL=frozen|finetune] [LL=fresh|finetune] ...
+#   make render  [BODY=ball] [RUN=dir]
+#   make bench   [BODY=ball] [ARGS=...]
+#   make test
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed-stamp
+
+opt = $(if $($(1)),--$(2) $($(1)))
+TRAIN_FLAGS = $(call opt,BODY,body) $(call opt,AGENT,agent) $(call opt,STEPS,steps) \
+              $(call opt,SEED,seed) $(call opt,RUN,run)
+
+.PHONY: setup train transfer render bench test clean-venv
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[dev]'
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+train: $(STAMP)
+	$(PY) -m hrljax.train $(TRAIN_FLAGS) $(ARGS)
+
+transfer: $(STAMP)
+	$(PY) -m hrljax.transfer $(call opt,SRC,src) $(call opt,DST,dst) $(call opt,CKPT,ckpt) \
+	  $(call opt,HL,hl) $(call opt,LL,ll) $(TRAIN_FLAGS) $(ARGS)
+
+render: $(STAMP)
+	MUJOCO_GL=$${MUJOCO_GL:-egl} $(PY) -m hrljax.render $(call opt,BODY,body) $(call opt,RUN,run) $(ARGS)
+
+bench: $(STAMP)
+	$(PY) -m hrljax.bench $(call opt,BODY,body) $(ARGS)
+
+test: $(STAMP)
+	MUJOCO_GL=$${MUJOCO_GL:-egl} $(PY) -m pytest tests
+
+clean-venv:
+	rm -rf $(VENV)

@@ -1,0 +1,247 @@
+"""The walls-corridor environment: one unbatched env in MJX; `jax.vmap` adds the batch.
+
+`reset(key) -> State` and `step(state, action) -> State` (with auto-reset) follow MuJoCo
+Playground's API. `advance` is `step` without the auto-reset and `reset_done` is the auto-reset
+alone, for callers (the hierarchical rollout) that choose when episodes restart.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from flax import struct
+from mujoco import mjx
+
+from hrljax.envs import arena, minimap, rays
+from hrljax.envs.config import EnvConfig
+from hrljax.envs.model import build_model, ray_geomgroup
+from hrljax.envs.walkers import Walker
+
+
+@struct.dataclass
+class Obs:
+  """What the controllers see.
+
+  Attributes:
+    rays: (n_rays,) egocentric ray distances in metres, leftmost first (LL).
+    proprio: (P,) joint angles, joint velocities, body-frame velocity, gyro, accelerometer
+      and, for a free body, torso height and the world's up axis in the torso frame (LL).
+    minimap: (H, W) top-down binary window of walls and walker (HL).
+    pos: (2,) global x, y of the torso in metres (both).
+    heading: () global yaw of the torso in radians (both).
+  """
+
+  rays: jax.Array
+  proprio: jax.Array
+  minimap: jax.Array
+  pos: jax.Array
+  heading: jax.Array
+
+
+@struct.dataclass
+class EnvInfo:
+  """Episode bookkeeping carried in the state.
+
+  Attributes:
+    rng: the env's own key, split at every reset.
+    layout: () int32 index of the episode's layout in the env's pool.
+    step: () int32 env steps taken in the episode.
+    terminated: () bool, the episode ended by falling, flipping or success.
+    truncated: () bool, the episode hit the time limit without terminating.
+    success: () bool, the walker crossed the goal line at the corridor's end.
+    episode_return: () float32 task return of the episode so far (of the episode that just
+      ended, on the step where `done` is set).
+  """
+
+  rng: jax.Array
+  layout: jax.Array
+  step: jax.Array
+  terminated: jax.Array
+  truncated: jax.Array
+  success: jax.Array
+  episode_return: jax.Array
+
+
+@struct.dataclass
+class State:
+  """The full state of one env.
+
+  Attributes:
+    data: the `mjx.Data`.
+    obs: the observation of `data`.
+    reward: () float32 task reward of the last step (forward velocity along x).
+    done: () bool, terminated or truncated on the last step.
+    info: episode bookkeeping.
+  """
+
+  data: mjx.Data
+  obs: Obs
+  reward: jax.Array
+  done: jax.Array
+  info: EnvInfo
+
+
+def _ids(m: mujoco.MjModel, kind: mujoco.mjtObj, names) -> np.ndarray:
+  return np.array([mujoco.mj_name2id(m, kind, n) for n in names], dtype=np.int32)
+
+
+class CorridorEnv:
+  """The walls corridor with one walker. Build it with `hrljax.envs.make_env`.
+
+  Attributes:
+    cfg: the environment config.
+    walker: the body.
+    layouts: which pool reset draws layouts from: 'train' or the held-out 'eval'.
+    mj_model: the compiled `mujoco.MjModel`.
+    mjx_model: the same model on the device.
+    ray_geomgroup: the 6-entry geom-group mask the rays use.
+  """
+
+  def __init__(self, cfg: EnvConfig, walker: Walker, layouts: str = "train"):
+    if layouts not in ("train", "eval"):
+      raise ValueError(f"layouts must be 'train' or 'eval', got {layouts!r}")
+    cfg.validate()
+    self.cfg, self.walker, self.layouts = cfg, walker, layouts
+    self.mj_model = build_model(cfg, walker)
+    self.mjx_model = mjx.put_model(self.mj_model, impl="jax")
+    self.ray_geomgroup = ray_geomgroup()
+    m = self.mj_model
+    self._ray_sites = _ids(m, mujoco.mjtObj.mjOBJ_SITE, [f"ray_{i:02d}" for i in range(cfg.n_rays)])
+    self._torso = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "torso")
+    joints = _ids(m, mujoco.mjtObj.mjOBJ_JOINT, walker.angle_joints)
+    self._angle_adr = m.jnt_qposadr[joints] if len(joints) else np.zeros(0, np.int32)
+    joints = _ids(m, mujoco.mjtObj.mjOBJ_JOINT, walker.velocity_joints)
+    self._vel_adr = m.jnt_dofadr[joints]
+    hinge = [j for j in range(m.njnt) if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE
+             and m.jnt_bodyid[j] != self._torso]
+    self._hinge_adr = m.jnt_qposadr[np.array(hinge, np.int32)] if hinge else np.zeros(0, np.int32)
+    walls = _ids(m, mujoco.mjtObj.mjOBJ_BODY, [f"wall_{i}" for i in range(cfg.arena.n_walls)])
+    self._wall_mocap = m.body_mocapid[walls]
+    self._proxy_mocap = int(m.body_mocapid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY,
+                                                             "wall_proxy")])
+    pool = arena.make_layouts(cfg.arena, layouts)
+    self.pool = pool
+    self._pool_centres = jax.vmap(lambda l: arena.wall_centres(l, cfg.arena))(pool)
+    self._pool_maps = jax.jit(jax.vmap(lambda l: minimap.course_map(l, cfg)))(pool)
+    self._data0 = mjx.make_data(self.mjx_model)
+
+  @property
+  def action_size(self) -> int:
+    """Number of actuators; actions lie in [-1, 1]."""
+    return self.walker.action_size
+
+  @property
+  def pool_size(self) -> int:
+    """Number of layouts reset draws from."""
+    return int(self._pool_centres.shape[0])
+
+  def reset(self, key: jax.Array) -> State:
+    """Starts an episode on a layout drawn from the pool by `key`, at a noisy start pose."""
+    k_layout, k_pose, k_rng = jax.random.split(key, 3)
+    layout = jax.random.randint(k_layout, (), 0, self.pool_size)
+    data = self._start_data(k_pose, layout)
+    zero = jnp.zeros((), bool)
+    info = EnvInfo(rng=k_rng, layout=layout, step=jnp.zeros((), jnp.int32), terminated=zero,
+                   truncated=zero, success=zero, episode_return=jnp.zeros(()))
+    return State(data=data, obs=self._observe(data, layout), reward=jnp.zeros(()), done=zero,
+                 info=info)
+
+  def step(self, state: State, action: jax.Array) -> State:
+    """`advance`, then auto-reset: a finished episode's state comes back with the next
+    episode's data and observation, and the finishing step's reward, flags and return."""
+    return self.reset_done(self.advance(state, action))
+
+  def advance(self, state: State, action: jax.Array) -> State:
+    """One control step of `control_dt` seconds, with no auto-reset.
+
+    Args:
+      state: the current state; if its `done` is set, the step starts a new count of the
+        episode's steps and return (as after an auto-reset).
+      action: (action_size,) controls, clipped to [-1, 1].
+
+    Returns:
+      The next state; `reward` is the forward velocity along x times the reward weight.
+    """
+    cfg = self.cfg
+    d = state.data
+    x_before = d.xpos[self._torso, 0]
+    d = d.replace(ctrl=jnp.clip(action, -1.0, 1.0),
+                  mocap_pos=self._place_proxy(d.mocap_pos, x_before, state.info.layout))
+    d = jax.lax.fori_loop(0, cfg.n_substeps, lambda _, d: mjx.step(self.mjx_model, d), d)
+    x_after = d.xpos[self._torso, 0]
+    reward = cfg.forward_reward_weight * (x_after - x_before) / cfg.control_dt
+    unstable = ~(jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel)))
+    success = (x_after >= cfg.arena.goal_x) & ~unstable
+    terminated = self._fallen(d) | success | unstable
+    step = jnp.where(state.done, 0, state.info.step) + 1
+    truncated = (step >= cfg.time_limit) & ~terminated
+    reward = jnp.where(unstable, 0.0, reward)
+    info = state.info.replace(
+        step=step, terminated=terminated, truncated=truncated, success=success,
+        episode_return=jnp.where(state.done, 0.0, state.info.episode_return) + reward)
+    return State(data=d, obs=self._observe(d, state.info.layout), reward=reward,
+                 done=terminated | truncated, info=info)
+
+  def reset_done(self, state: State) -> State:
+    """Where `state.done`, swaps in a fresh episode's data, observation and layout."""
+    rng, key = jax.random.split(state.info.rng)
+    fresh = self.reset(key)
+    pick = lambda new, old: jax.tree.map(lambda a, b: jnp.where(state.done, a, b), new, old)
+    info = state.info.replace(rng=jnp.where(state.done, fresh.info.rng, rng),
+                              layout=jnp.where(state.done, fresh.info.layout, state.info.layout))
+    return state.replace(data=pick(fresh.data, state.data), obs=pick(fresh.obs, state.obs),
+                         info=info)
+
+  def _start_data(self, key: jax.Array, layout: jax.Array) -> mjx.Data:
+    """mjx.Data at the start pose with the layout's walls in place, kinematics computed."""
+    cfg, m = self.cfg, self.mj_model
+    k_xy, k_yaw, k_joint = jax.random.split(key, 3)
+    xy = jax.random.uniform(k_xy, (2,), minval=-cfg.init_pos_noise, maxval=cfg.init_pos_noise)
+    yaw = jax.random.uniform(k_yaw, (), minval=-cfg.init_heading_noise,
+                             maxval=cfg.init_heading_noise)
+    qpos = jnp.asarray(m.qpos0)
+    if self.walker.free_root:
+      qpos = qpos.at[0:2].set(xy).at[3:7].set(
+          jnp.array([jnp.cos(yaw / 2), 0.0, 0.0, jnp.sin(yaw / 2)]))
+    else:
+      qpos = qpos.at[0:2].set(xy).at[3].set(yaw)
+    noise = jax.random.uniform(k_joint, self._hinge_adr.shape, minval=-cfg.init_joint_noise,
+                               maxval=cfg.init_joint_noise)
+    qpos = qpos.at[self._hinge_adr].add(noise)
+    mocap = self._data0.mocap_pos.at[self._wall_mocap].set(self._pool_centres[layout])
+    mocap = self._place_proxy(mocap, qpos[0], layout)
+    d = self._data0.replace(qpos=qpos, mocap_pos=mocap)
+    return mjx.forward(self.mjx_model, d)
+
+  def _place_proxy(self, mocap_pos: jax.Array, x: jax.Array, layout: jax.Array) -> jax.Array:
+    """Moves the collision proxy onto the wall whose centre line is nearest to `x`."""
+    centres = self._pool_centres[layout]
+    nearest = jnp.argmin(jnp.abs(centres[:, 0] - x))
+    return mocap_pos.at[self._proxy_mocap].set(centres[nearest])
+
+  def _fallen(self, d: mjx.Data) -> jax.Array:
+    """Whether the torso touched the ground or flipped over: () bool."""
+    fallen = jnp.zeros((), bool)
+    if self.walker.min_torso_height is not None:
+      fallen |= d.xpos[self._torso, 2] < self.walker.min_torso_height
+    if self.walker.terminate_on_flip:
+      fallen |= d.xmat[self._torso, 2, 2] < 0.0
+    return fallen
+
+  def _observe(self, d: mjx.Data, layout: jax.Array) -> Obs:
+    """The observation of `d` on layout `layout`."""
+    cfg = self.cfg
+    xmat = d.xmat[self._torso]
+    pos = d.xpos[self._torso, :2]
+    parts = [d.qpos[self._angle_adr], d.qvel[self._vel_adr], d.sensordata]
+    if self.walker.free_root:
+      parts += [d.xpos[self._torso, 2:3], xmat[2, :]]
+    obs = Obs(
+        rays=rays.cast_rays(self.mjx_model, d, self._ray_sites, self.ray_geomgroup, cfg.ray_max),
+        proprio=jnp.concatenate(parts),
+        minimap=minimap.minimap(self._pool_maps[layout], pos, cfg),
+        pos=pos,
+        heading=jnp.arctan2(xmat[1, 0], xmat[0, 0]))
+    return jax.tree.map(lambda x: jnp.nan_to_num(x.astype(jnp.float32)), obs)
