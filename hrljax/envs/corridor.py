@@ -165,11 +165,8 @@ class CorridorEnv:
       The next state; `reward` is the forward velocity along x times the reward weight.
     """
     cfg = self.cfg
-    d = state.data
-    x_before = d.xpos[self._torso, 0]
-    d = d.replace(ctrl=jnp.clip(action, -1.0, 1.0),
-                  mocap_pos=self._place_proxy(d.mocap_pos, x_before, state.info.layout))
-    d = jax.lax.fori_loop(0, cfg.n_substeps, lambda _, d: mjx.step(self.mjx_model, d), d)
+    x_before = state.data.xpos[self._torso, 0]
+    d = self.physics_step(state.data, action, state.info.layout)
     x_after = d.xpos[self._torso, 0]
     reward = cfg.forward_reward_weight * (x_after - x_before) / cfg.control_dt
     unstable = ~(jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel)))
@@ -183,6 +180,14 @@ class CorridorEnv:
         episode_return=jnp.where(state.done, 0.0, state.info.episode_return) + reward)
     return State(data=d, obs=self._observe(d, state.info.layout), reward=reward,
                  done=terminated | truncated, info=info)
+
+  def physics_step(self, data: mjx.Data, action: jax.Array, layout: jax.Array) -> mjx.Data:
+    """The physics of one control step: clips `action` (action_size,) to [-1, 1], moves the
+    wall proxy onto the wall nearest the torso on `layout`, then runs `cfg.n_substeps` steps."""
+    d = data.replace(ctrl=jnp.clip(action, -1.0, 1.0),
+                     mocap_pos=self._place_proxy(data.mocap_pos, data.xpos[self._torso, 0],
+                                                 layout))
+    return jax.lax.fori_loop(0, self.cfg.n_substeps, lambda _, d: mjx.step(self.mjx_model, d), d)
 
   def reset_done(self, state: State) -> State:
     """Where `state.done`, swaps in a fresh episode's data, observation and layout."""
