@@ -1,0 +1,109 @@
+"""Frozen configuration of the benchmark; `python -m hrljax.bench --help` is generated from it."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal
+
+PARTS = ("floor", "a", "b", "c", "d")
+"""What can be measured, in the order it runs: `floor` the bare walker on a flat floor, `a` the
+walls physics alone, `b` the full env step (rays, minimap), `c` our HRL training step, `d` Brax's
+PPO on the same env."""
+
+PART_LABELS = {
+    "floor": "bare walker, flat floor (physics)",
+    "a": "(a) walls corridor physics",
+    "b": "(b) full env step (rays + minimap)",
+    "c": "(c) HRL training step (2 PPO updates)",
+    "d": "(d) Brax PPO, flat MLP, same env",
+}
+"""How each part is named in the tables."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Target:
+  """A throughput ratio and the value it should reach.
+
+  Attributes:
+    num: the part whose env steps/s is the numerator.
+    den: the part whose env steps/s is the denominator.
+    minimum: the ratio should be at least this.
+  """
+
+  num: str
+  den: str
+  minimum: float
+
+  @property
+  def name(self) -> str:
+    """'num/den', e.g. 'b/a'."""
+    return f"{self.num}/{self.den}"
+
+
+TARGETS = (Target("b", "a", 0.9), Target("c", "a", 0.6), Target("c", "d", 1.0),
+           Target("a", "floor", 0.8))
+"""The ratios the issue asks for; they are targets on one GPU at `TARGET_MIN_ENVS` envs or more."""
+
+TARGET_MIN_ENVS = 4096
+"""Targets apply on a GPU at this many envs or more; elsewhere they are printed for information."""
+
+_CPU_DEFAULTS = dict(num_envs=(64,), arena="short", steps=10, reps=3)
+_GPU_DEFAULTS = dict(num_envs=(1024, 4096), arena="full", steps=100, reps=5)
+
+
+@dataclasses.dataclass(frozen=True)
+class BenchConfig:
+  """One benchmark run. Fields left at None get a default for the backend (CPU: small, for CI).
+
+  Attributes:
+    body: the walker (see `hrljax.envs.BODIES`).
+    num_envs: parallel envs; several sweep the cost. Default: 64 on CPU, 1024 4096 on GPU.
+    parts: which parts to measure (see `PARTS`); they always run in the order of `PARTS`.
+    arena: the corridor preset. Default: 'short' on CPU, 'full' on GPU.
+    steps: env steps per timed call of `floor`, (a) and (b). Default: 10 on CPU, 100 on GPU.
+    reps: timed calls (after two warm-up calls); the median is reported. Default: 3 on CPU,
+      5 on GPU.
+    brax_updates_per_epoch: PPO updates (one rollout of num_envs x unroll_length steps each)
+      in one jitted Brax training epoch; one epoch is one timed repetition of (d).
+    seed: seeds env keys, actions and parameters.
+    out: path prefix of the JSON and markdown results (`.json`, `.md` are appended).
+      Default: results/bench-<body>-<device kind>-<date>.
+    profile: if set, a jax.profiler trace of (b) and (c) is written under this folder, after
+      (and apart from) the timed calls.
+  """
+
+  body: str = "ball"
+  num_envs: tuple[int, ...] | None = None
+  parts: tuple[Literal["floor", "a", "b", "c", "d"], ...] = PARTS
+  arena: Literal["short", "full"] | None = None
+  steps: int | None = None
+  reps: int | None = None
+  brax_updates_per_epoch: int = 1
+  seed: int = 0
+  out: str | None = None
+  profile: str | None = None
+
+  def resolved(self, backend: str) -> BenchConfig:
+    """This config with every None field set to the default of `backend` ('cpu', 'gpu', ...)."""
+    defaults = _CPU_DEFAULTS if backend == "cpu" else _GPU_DEFAULTS
+    return dataclasses.replace(
+        self, **{k: v for k, v in defaults.items() if getattr(self, k) is None})
+
+  @property
+  def ordered_parts(self) -> tuple[str, ...]:
+    """The selected parts in run order, each once."""
+    return tuple(p for p in PARTS if p in self.parts)
+
+  def validate(self) -> None:
+    """Raises ValueError with a one-line message on bad input (call on a resolved config)."""
+    from hrljax.envs import BODIES
+    if self.body not in BODIES:
+      raise ValueError(f"unknown body {self.body!r}; valid bodies: {', '.join(BODIES)}")
+    unknown = sorted(set(self.parts) - set(PARTS))
+    if unknown or not self.parts:
+      raise ValueError(f"parts must be some of {' '.join(PARTS)}, got {' '.join(self.parts)}")
+    if not self.num_envs or min(self.num_envs) < 1:
+      raise ValueError(f"num_envs must be positive, got {self.num_envs}")
+    for name in ("steps", "reps", "brax_updates_per_epoch"):
+      if getattr(self, name) < 1:
+        raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")

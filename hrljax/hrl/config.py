@@ -1,0 +1,172 @@
+"""Frozen configuration of the hierarchical agent and its training.
+
+The CLI (`python -m hrljax.train --help`) is generated from these dataclasses by tyro, so every
+field here is a flag and this file is the one source of truth for defaults.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal
+
+from hrljax.envs.config import EnvConfig
+
+AGENTS = ("hrl", "flat", "flat-minimap", "hrl-noguide")
+"""`hrl`: the paper's system. `flat`: a two-stream network like the LL trained on the task
+reward. `flat-minimap`: the same with the minimap as an extra input. `hrl-noguide`: the
+hierarchy with the LL trained on the task reward instead of the guiding reward."""
+
+N_SUBGOALS = 8
+"""The eight (inter-)cardinal subgoal directions; subgoal j points at angle j * 45 degrees."""
+
+
+@dataclasses.dataclass(frozen=True)
+class PPOConfig:
+  """PPO hyper-parameters of one level.
+
+  Attributes:
+    learning_rate: Adam step size.
+    discount: gamma; for the HL it is applied once per subgoal block of k steps.
+    gae_lambda: GAE's lambda.
+    clip_eps: the surrogate's ratio clip.
+    entropy_cost: weight of the entropy bonus.
+    value_cost: weight of the value loss.
+    num_minibatches: minibatches per epoch over the rollout's samples.
+    update_epochs: passes over the rollout per update.
+    max_grad_norm: global gradient-norm clip.
+    reward_scale: rewards are multiplied by this before GAE.
+    normalize_advantage: standardise advantages per minibatch.
+  """
+
+  learning_rate: float = 3e-4
+  discount: float = 0.99
+  gae_lambda: float = 0.95
+  clip_eps: float = 0.2
+  entropy_cost: float = 1e-3
+  value_cost: float = 0.5
+  num_minibatches: int = 8
+  update_epochs: int = 4
+  max_grad_norm: float = 1.0
+  reward_scale: float = 1.0
+  normalize_advantage: bool = True
+
+
+@dataclasses.dataclass(frozen=True)
+class NetConfig:
+  """Network sizes.
+
+  Attributes:
+    ray_hidden: layer widths of the LL's ray stream.
+    body_hidden: layer widths of the LL's proprioception stream.
+    head_hidden: layer widths after the LL's two streams are joined.
+    conv_features: channels of the minimap CNN's layers.
+    conv_patches: kernel size (= stride) of each CNN layer; their product must divide both
+      sides of the minimap.
+    hl_hidden: layer widths of the HL's MLP after the CNN.
+  """
+
+  ray_hidden: tuple[int, ...] = (64, 64)
+  body_hidden: tuple[int, ...] = (128,)
+  head_hidden: tuple[int, ...] = (256, 256)
+  conv_features: tuple[int, ...] = (16, 32)
+  conv_patches: tuple[int, ...] = (4, 2)
+  hl_hidden: tuple[int, ...] = (256,)
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+  """One training run.
+
+  Attributes:
+    body: the walker (see `hrljax.envs.BODIES`).
+    agent: one of `AGENTS`.
+    env: the environment, arena included (the CLI's `--arena` picks its preset).
+    seed: seeds parameters, env keys and layouts drawn.
+    total_steps: env steps (control steps over all envs) to train for.
+    num_envs: parallel envs.
+    k: LL steps per HL decision.
+    blocks_per_rollout: HL decisions per env per update; the rollout is k times as many steps.
+    guide_metric: the guiding reward's quasi-metric (appendix D).
+    ll_discount_mode: 'constant' (one ongoing task) or 'block' (gamma = 0 at each subgoal
+      boundary: every subgoal an independent task).
+    freeze_hl: do not update the HL (nor its observation normaliser).
+    freeze_ll: do not update the LL (nor its observation normaliser).
+    hl: PPO settings of the HL.
+    ll: PPO settings of the LL.
+    net: network sizes.
+    eval_every: updates between evaluations on held-out layouts.
+    eval_envs: envs of an evaluation; each runs one episode of at most `env.time_limit` steps.
+    checkpoint_every: updates between checkpoints.
+  """
+
+  body: str = "ball"
+  agent: Literal["hrl", "flat", "flat-minimap", "hrl-noguide"] = "hrl"
+  env: EnvConfig = EnvConfig()
+  seed: int = 0
+  total_steps: int = 2_000_000
+  num_envs: int = 64
+  k: int = 10
+  blocks_per_rollout: int = 4
+  guide_metric: Literal["projection", "cosine", "euclidean"] = "projection"
+  ll_discount_mode: Literal["constant", "block"] = "constant"
+  freeze_hl: bool = False
+  freeze_ll: bool = False
+  hl: PPOConfig = PPOConfig(discount=0.97, entropy_cost=1e-2, num_minibatches=4)
+  ll: PPOConfig = PPOConfig()
+  net: NetConfig = NetConfig()
+  eval_every: int = 20
+  eval_envs: int = 32
+  checkpoint_every: int = 50
+
+  @property
+  def unroll_length(self) -> int:
+    """LL steps per env per update."""
+    return self.k * self.blocks_per_rollout
+
+  @property
+  def steps_per_update(self) -> int:
+    """Env steps consumed by one update, over all envs."""
+    return self.num_envs * self.unroll_length
+
+  @property
+  def num_updates(self) -> int:
+    """Updates needed to reach `total_steps` (at least one)."""
+    return max(1, -(-self.total_steps // self.steps_per_update))
+
+  @property
+  def hierarchical(self) -> bool:
+    """Whether the agent has an HL (else it is a flat baseline)."""
+    return self.agent in ("hrl", "hrl-noguide")
+
+  @property
+  def ll_reward(self) -> str:
+    """What the LL (or the flat policy) is trained on: 'guide' or 'task'."""
+    return "guide" if self.agent == "hrl" else "task"
+
+  def validate(self) -> None:
+    """Raises ValueError with a one-line message on an inconsistent config."""
+    from hrljax.envs import BODIES
+    if self.body not in BODIES:
+      raise ValueError(f"unknown body {self.body!r}; valid bodies: {', '.join(BODIES)}")
+    if self.agent not in AGENTS:
+      raise ValueError(f"unknown agent {self.agent!r}; valid agents: {', '.join(AGENTS)}")
+    for name in ("num_envs", "k", "blocks_per_rollout", "total_steps", "eval_envs",
+                 "eval_every", "checkpoint_every"):
+      if getattr(self, name) < 1:
+        raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
+    for level in ("hl", "ll"):
+      p = getattr(self, level)
+      samples = self.num_envs * (self.blocks_per_rollout if level == "hl" else self.unroll_length)
+      if samples % p.num_minibatches:
+        raise ValueError(f"{level}.num_minibatches={p.num_minibatches} does not divide the "
+                         f"{samples} {level.upper()} samples of a rollout")
+    self.env.validate()
+    n = self.net
+    if len(n.conv_patches) != len(n.conv_features):
+      raise ValueError("net.conv_patches and net.conv_features must have the same length")
+    scale = 1
+    for p in n.conv_patches:
+      scale *= p
+    if any(side % scale for side in self.env.minimap_shape):
+      raise ValueError(f"the product of net.conv_patches ({scale}) must divide both sides of the "
+                       f"minimap {self.env.minimap_shape}")

@@ -1,0 +1,97 @@
+"""The PPO update of one level: epochs of shuffled minibatches, all inside `lax.scan`."""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from hrljax.hrl import losses
+from hrljax.hrl.agent import LevelParams, Nets
+from hrljax.hrl.config import PPOConfig
+
+
+@struct.dataclass
+class Samples:
+  """N training samples of one level (flattened over time and envs).
+
+  Attributes:
+    inp: the level's inputs, (N, ...).
+    action: (N, ...) what was chosen: pre-tanh actions (LL) or subgoal indices (HL).
+    logp: (N,) log-probability under the acting policy.
+    adv: (N,) advantages.
+    target: (N,) value targets.
+    weight: (N,) 1 for real samples, 0 for padding.
+  """
+
+  inp: Any
+  action: jax.Array
+  logp: jax.Array
+  adv: jax.Array
+  target: jax.Array
+  weight: jax.Array
+
+
+@struct.dataclass
+class LevelState:
+  """One level's parameters, normaliser and optimiser state.
+
+  Attributes:
+    params: networks and normaliser.
+    opt_state: optax state of the networks' optimiser.
+  """
+
+  params: LevelParams
+  opt_state: Any
+
+
+Evaluate = Callable[[Nets, Any, Any, jax.Array, jax.Array],
+                    tuple[jax.Array, jax.Array, jax.Array]]
+"""(nets, normalizer, inputs, actions, key) -> (logp, entropy, value)."""
+
+
+def make_optimizer(cfg: PPOConfig) -> optax.GradientTransformation:
+  """Global-norm clipping, then Adam."""
+  return optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(cfg.learning_rate))
+
+
+def _loss(nets: Nets, normalizer: Any, mb: Samples, key: jax.Array, evaluate: Evaluate,
+          cfg: PPOConfig) -> tuple[jax.Array, losses.PPOTerms]:
+  logp, entropy, value = evaluate(nets, normalizer, mb.inp, mb.action, key)
+  terms = losses.ppo_loss(logp, mb.logp, mb.adv, value, mb.target, entropy, mb.weight,
+                          cfg.clip_eps, cfg.value_cost, cfg.entropy_cost, cfg.normalize_advantage)
+  return terms.total, terms
+
+
+def update(level: LevelState, samples: Samples, key: jax.Array, evaluate: Evaluate,
+           optimizer: optax.GradientTransformation,
+           cfg: PPOConfig) -> tuple[LevelState, losses.PPOTerms]:
+  """`cfg.update_epochs` passes of `cfg.num_minibatches` minibatches over `samples`.
+
+  Returns:
+    The updated level and the loss terms averaged over all minibatches.
+  """
+  n = samples.weight.shape[0]
+  m = cfg.num_minibatches
+  normalizer = level.params.normalizer
+
+  def minibatch(carry, xs):
+    nets, opt_state = carry
+    mb, k = xs
+    grads, terms = jax.grad(_loss, has_aux=True)(nets, normalizer, mb, k, evaluate, cfg)
+    updates, opt_state = optimizer.update(grads, opt_state, nets)
+    return (optax.apply_updates(nets, updates), opt_state), terms
+
+  def epoch(carry, k):
+    k_perm, k_mb = jax.random.split(k)
+    perm = jax.random.permutation(k_perm, n)
+    shuffled = jax.tree.map(lambda x: x[perm].reshape((m, n // m) + x.shape[1:]), samples)
+    return jax.lax.scan(minibatch, carry, (shuffled, jax.random.split(k_mb, m)))
+
+  (nets, opt_state), terms = jax.lax.scan(
+      epoch, (level.params.nets, level.opt_state), jax.random.split(key, cfg.update_epochs))
+  new = LevelState(params=level.params.replace(nets=nets), opt_state=opt_state)
+  return new, jax.tree.map(jnp.mean, terms)

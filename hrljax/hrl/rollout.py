@@ -1,0 +1,190 @@
+"""The hierarchical rollout: an outer `lax.scan` over HL decisions around an inner `lax.scan`
+over the k LL steps of each subgoal block, over a batch of envs.
+
+Episodes restart only at block boundaries: an env whose episode ends inside a block is held
+(its state frozen, its steps marked invalid) until the block ends, so every HL decision is
+taken at an episode's block start and an episode that ends mid-block ends its HL transition
+there. Arrays are time-major: `[k, B, ...]` inside a block, `[n_blocks, ...]` outside.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from hrljax.envs.corridor import CorridorEnv, State
+from hrljax.hrl import guiding, networks
+from hrljax.hrl.agent import HighLevel, LevelParams, LowLevel
+from hrljax.hrl.config import TrainConfig
+
+
+@struct.dataclass
+class Decision:
+  """The HL's choice for the current block, per env (flat agents: subgoal 0, unused).
+
+  Attributes:
+    subgoal: (B,) int32 subgoal index.
+    logp: (B,) its log-probability.
+    value: (B,) the HL value b^H of the decision's observation.
+    hl_in: the HL's input at the decision, (B, ...).
+    start_pos: (B, 2) walker position at the decision, metres.
+  """
+
+  subgoal: jax.Array
+  logp: jax.Array
+  value: jax.Array
+  hl_in: networks.HLInput
+  start_pos: jax.Array
+
+
+@struct.dataclass
+class Carry:
+  """What the rollout carries from one block to the next.
+
+  Attributes:
+    env: (B,) env states, at a block boundary, finished episodes already restarted.
+    decision: the HL decision for the coming block.
+    rng: key for actions and subgoals.
+  """
+
+  env: State
+  decision: Decision
+  rng: jax.Array
+
+
+@struct.dataclass
+class LLStep:
+  """One LL step of every env, (B, ...).
+
+  Attributes:
+    inp: the LL input the action was chosen from.
+    raw_action: (B, A) pre-tanh action.
+    logp: (B,) its log-probability.
+    value: (B,) b^L of the input.
+    task_reward: (B,) forward-velocity reward (0 on invalid steps).
+    guide_reward: (B,) guiding reward (0 on invalid steps).
+    terminated: (B,) the episode terminated on this step.
+    truncated: (B,) the episode hit its time limit on this step.
+    success: (B,) the walker reached the goal on this step.
+    valid: (B,) the episode was still running when this step began.
+    episode_return: (B,) task return of the episode up to this step.
+  """
+
+  inp: networks.LLInput
+  raw_action: jax.Array
+  logp: jax.Array
+  value: jax.Array
+  task_reward: jax.Array
+  guide_reward: jax.Array
+  terminated: jax.Array
+  truncated: jax.Array
+  success: jax.Array
+  valid: jax.Array
+  episode_return: jax.Array
+
+
+@struct.dataclass
+class Block:
+  """One subgoal block of every env.
+
+  Attributes:
+    ll: the k LL steps, [k, B, ...].
+    decision: the HL decision the block followed.
+    ll_value_end: (B,) b^L of the block's final observation, before any restart.
+    hl_value_end: (B,) b^H of the same observation.
+  """
+
+  ll: LLStep
+  decision: Decision
+  ll_value_end: jax.Array
+  hl_value_end: jax.Array
+
+
+@dataclasses.dataclass(frozen=True)
+class Rollout:
+  """Binds the env, both levels and the config into the rollout's pure functions."""
+
+  cfg: TrainConfig
+  env: CorridorEnv
+  high: HighLevel
+  low: LowLevel
+
+  def decide(self, hl: LevelParams | None, env: State, key: jax.Array,
+             deterministic: bool = False) -> Decision:
+    """The HL's decision for a batch of env states (a constant one for flat agents)."""
+    hl_in = jax.vmap(networks.hl_input)(env.obs)
+    b = env.reward.shape[0]
+    if hl is None:
+      zeros = jnp.zeros((b,))
+      return Decision(subgoal=jnp.zeros((b,), jnp.int32), logp=zeros, value=zeros,
+                      hl_in=hl_in, start_pos=env.obs.pos)
+    subgoal, logp, value = self.high.act(hl, hl_in, key, deterministic)
+    return Decision(subgoal=subgoal, logp=logp, value=value, hl_in=hl_in,
+                    start_pos=env.obs.pos)
+
+  def ll_inputs(self, env: State, subgoal: jax.Array) -> networks.LLInput:
+    """The LL inputs of a batch of env states under `subgoal` (B,)."""
+    if self.cfg.hierarchical:
+      return jax.vmap(self.low.input)(env.obs, subgoal)
+    return jax.vmap(lambda o: self.low.input(o, None))(env.obs)
+
+  def restart(self, env: State) -> State:
+    """Starts a fresh episode in every env whose episode is over."""
+    keys = jax.vmap(jax.random.split)(env.info.rng)
+    fresh = jax.vmap(self.env.reset)(keys[:, 0])
+    return _select(env.done, fresh, env)
+
+  def _ll_step(self, ll: LevelParams, decision: Decision, deterministic: bool,
+               env: State, key: jax.Array) -> tuple[State, LLStep]:
+    inp = self.ll_inputs(env, decision.subgoal)
+    raw, action, logp, value = self.low.act(ll, inp, key, deterministic)
+    active = ~env.done
+    stepped = _select(active, jax.vmap(self.env.advance)(env, action), env)
+    guide = jax.vmap(guiding.guiding_reward, in_axes=(0, 0, 0, None, None))(
+        stepped.obs.pos, decision.start_pos, decision.subgoal, self.cfg.k, self.cfg.guide_metric)
+    info = stepped.info
+    step = LLStep(inp=inp, raw_action=raw, logp=logp, value=value,
+                  task_reward=jnp.where(active, stepped.reward, 0.0),
+                  guide_reward=jnp.where(active, guide, 0.0),
+                  terminated=active & info.terminated, truncated=active & info.truncated,
+                  success=active & info.success, valid=active,
+                  episode_return=info.episode_return)
+    return stepped, step
+
+  def block(self, hl: LevelParams | None, ll: LevelParams, carry: Carry,
+            deterministic: bool = False, restart: bool = True) -> tuple[Carry, Block]:
+    """k LL steps under the carried decision, then a new decision for the next block."""
+    rng, k_steps, k_hl = jax.random.split(carry.rng, 3)
+    step = lambda env, key: self._ll_step(ll, carry.decision, deterministic, env, key)
+    env, steps = jax.lax.scan(step, carry.env, jax.random.split(k_steps, self.cfg.k))
+    ll_end = self.low.value(ll, self.ll_inputs(env, carry.decision.subgoal))
+    hl_end = (self.high.value(hl, jax.vmap(networks.hl_input)(env.obs)) if hl is not None
+              else jnp.zeros_like(ll_end))
+    if restart:
+      env = self.restart(env)
+    decision = self.decide(hl, env, k_hl, deterministic)
+    block = Block(ll=steps, decision=carry.decision, ll_value_end=ll_end, hl_value_end=hl_end)
+    return Carry(env=env, decision=decision, rng=rng), block
+
+  def start(self, hl: LevelParams | None, key: jax.Array, num_envs: int | None = None) -> Carry:
+    """Resets `num_envs` envs (default: the training batch) and takes the first decision."""
+    k_env, k_hl, rng = jax.random.split(key, 3)
+    states = jax.vmap(self.env.reset)(jax.random.split(k_env, num_envs or self.cfg.num_envs))
+    return Carry(env=states, decision=self.decide(hl, states, k_hl), rng=rng)
+
+  def run(self, hl: LevelParams | None, ll: LevelParams, carry: Carry, n_blocks: int,
+          deterministic: bool = False, restart: bool = True) -> tuple[Carry, Block]:
+    """`n_blocks` blocks; the returned `Block` is stacked along a leading [n_blocks] axis."""
+    body = lambda c, _: self.block(hl, ll, c, deterministic, restart)
+    return jax.lax.scan(body, carry, None, length=n_blocks)
+
+
+def _select(mask: jax.Array, a, b):
+  """Per env (leading axis), `a` where `mask` else `b`, over whole pytrees."""
+  def pick(x, y):
+    m = mask.reshape(mask.shape + (1,) * (x.ndim - mask.ndim))
+    return jnp.where(m, x, y)
+  return jax.tree.map(pick, a, b)

@@ -1,0 +1,78 @@
+"""From a rollout's blocks to each level's advantages and value targets.
+
+LL: one sample per LL step, rewarded by the guiding reward (or the task reward for the
+`hrl-noguide` and flat agents), discounted every step by gamma^L, or cut at every subgoal
+boundary in 'block' mode. HL: one sample per block, rewarded by the block's summed task reward
+and discounted once per block by gamma^H. Both bootstrap on truncation (from the final
+observation's value) and never on termination.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from hrljax.hrl import losses
+from hrljax.hrl.config import PPOConfig
+from hrljax.hrl.rollout import Block
+
+
+def _gae_batch(r, v, v_tp1, discount, cont, lam):
+  """`losses.gae` over a batch: inputs [T, B], outputs advantages and targets [T, B]."""
+  return jax.vmap(losses.gae, in_axes=(1, 1, 1, 1, 1, None), out_axes=1)(
+      r, v, v_tp1, discount, cont, lam)
+
+
+def ll_targets(blocks: Block, bootstrap: jax.Array, ppo: PPOConfig, reward: str,
+               discount_mode: str) -> tuple[jax.Array, jax.Array]:
+  """LL advantages and value targets, [n_blocks * k, B] (time-major, blocks in order).
+
+  Args:
+    blocks: the rollout, stacked [n_blocks] with LL steps [n_blocks, k, B].
+    bootstrap: (B,) b^L of the observation after the rollout, under the next subgoal.
+    ppo: the LL's PPO settings (discount, lambda, reward scale).
+    reward: 'guide' or 'task'.
+    discount_mode: 'constant' or 'block' (no discounting across subgoal boundaries).
+  """
+  s = blocks.ll
+  n, k, b = s.value.shape
+  r = (s.guide_reward if reward == "guide" else s.task_reward) * ppo.reward_scale
+  next_first = jnp.concatenate([s.value[1:, 0], bootstrap[None]], axis=0)
+  last_next = jnp.where(s.truncated[:, -1], blocks.ll_value_end, next_first)
+  v_tp1 = jnp.concatenate([s.value[:, 1:], last_next[:, None]], axis=1)
+  ends = s.terminated | s.truncated
+  discount = ppo.discount * (1.0 - s.terminated)
+  cont = 1.0 - ends
+  if discount_mode == "block":
+    last = (jnp.arange(k) == k - 1)[None, :, None]
+    discount = jnp.where(last, 0.0, discount)
+    cont = jnp.where(last, 0.0, cont)
+  flat = lambda x: x.reshape((n * k, b))
+  return _gae_batch(flat(r), flat(s.value), flat(v_tp1), flat(discount), flat(cont),
+                    ppo.gae_lambda)
+
+
+def hl_rewards(blocks: Block) -> tuple[jax.Array, jax.Array, jax.Array]:
+  """Each block's summed task reward and whether its episode terminated / truncated in it.
+
+  Returns:
+    rewards, terminated, truncated: [n_blocks, B].
+  """
+  s = blocks.ll
+  return (jnp.sum(s.task_reward, axis=1), jnp.any(s.terminated, axis=1),
+          jnp.any(s.truncated, axis=1))
+
+
+def hl_targets(blocks: Block, bootstrap: jax.Array, ppo: PPOConfig) -> tuple[jax.Array, jax.Array]:
+  """HL advantages and value targets, [n_blocks, B].
+
+  Args:
+    blocks: the rollout, stacked [n_blocks].
+    bootstrap: (B,) b^H of the decision after the rollout.
+    ppo: the HL's PPO settings; `discount` is gamma^H, applied once per block.
+  """
+  r, term, trunc = hl_rewards(blocks)
+  v = blocks.decision.value
+  v_tp1 = jnp.where(trunc, blocks.hl_value_end, jnp.concatenate([v[1:], bootstrap[None]]))
+  return _gae_batch(r * ppo.reward_scale, v, v_tp1, ppo.discount * (1.0 - term),
+                    1.0 - (term | trunc), ppo.gae_lambda)

@@ -1,0 +1,230 @@
+"""`make_train(cfg)`: the pure functions of hierarchical training.
+
+`trainer.update(state) -> (state, metrics)` is one whole training step — the hierarchical
+rollout over `num_envs` envs and the PPO updates of both levels — and is meant to be wrapped in
+`jax.jit` (or `jax.lax.scan` over several updates) by the caller. Nothing in it does I/O.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+from brax.training.acme import running_statistics
+from flax import struct
+
+from hrljax.envs import make_env
+from hrljax.envs.corridor import CorridorEnv
+from hrljax.hrl import networks, ppo, targets
+from hrljax.hrl.agent import HighLevel, LevelParams, LowLevel
+from hrljax.hrl.config import TrainConfig
+from hrljax.hrl.losses import PPOTerms
+from hrljax.hrl.rollout import Block, Carry, Rollout
+
+
+@struct.dataclass
+class TrainState:
+  """Everything training carries; with the config it resumes a run exactly.
+
+  Attributes:
+    hl: the HL's parameters, normaliser and optimiser state (None for flat agents).
+    ll: the LL's (or the flat policy's).
+    carry: the rollout's env states and pending HL decision.
+    rng: the training key.
+    update: () int32 updates done so far.
+  """
+
+  hl: ppo.LevelState | None
+  ll: ppo.LevelState
+  carry: Carry
+  rng: jax.Array
+  update: jax.Array
+
+
+@struct.dataclass
+class Metrics:
+  """What one update reports (scalars).
+
+  Attributes:
+    ll: the LL's PPO loss terms (zeros while frozen).
+    hl: the HL's PPO loss terms (zeros while frozen or flat).
+    task_reward: mean task reward per real LL step.
+    guide_reward: mean guiding reward per real LL step.
+    hl_reward: mean summed task reward per HL block.
+    episodes: episodes that ended during the rollout.
+    return_sum: sum of their task returns.
+    success_sum: how many of them reached the goal.
+  """
+
+  ll: PPOTerms
+  hl: PPOTerms
+  task_reward: jax.Array
+  guide_reward: jax.Array
+  hl_reward: jax.Array
+  episodes: jax.Array
+  return_sum: jax.Array
+  success_sum: jax.Array
+
+
+@struct.dataclass
+class EvalMetrics:
+  """One episode per env on held-out layouts, greedy actions at both levels.
+
+  Attributes:
+    episode_return: (E,) task return of each env's episode.
+    success: (E,) whether it reached the goal.
+    length: (E,) its length in env steps.
+  """
+
+  episode_return: jax.Array
+  success: jax.Array
+  length: jax.Array
+
+
+def _zero_terms() -> PPOTerms:
+  z = jnp.zeros(())
+  return PPOTerms(total=z, policy=z, value=z, entropy=z, approx_kl=z, clip_fraction=z)
+
+
+def _flatten(tree, axes: int):
+  """Merges the leading `axes` axes of every leaf."""
+  return jax.tree.map(lambda x: x.reshape((-1,) + x.shape[axes:]), tree)
+
+
+@dataclasses.dataclass(frozen=True)
+class Trainer:
+  """The pure functions of one training configuration.
+
+  Attributes:
+    cfg: the training config.
+    env: the training env (training layout pool).
+    eval_env: the same env on the held-out layout pool.
+    high: the HL.
+    low: the LL.
+  """
+
+  cfg: TrainConfig
+  env: CorridorEnv
+  eval_env: CorridorEnv
+  high: HighLevel
+  low: LowLevel
+
+  @property
+  def rollout(self) -> Rollout:
+    return Rollout(self.cfg, self.env, self.high, self.low)
+
+  @property
+  def steps_per_update(self) -> int:
+    """Env steps one update consumes (real and held steps alike)."""
+    return self.cfg.steps_per_update
+
+  def init_params(self, key: jax.Array) -> tuple[LevelParams | None, LevelParams]:
+    """Fresh HL (None for flat agents) and LL parameters with empty normalisers."""
+    k_obs, k_hl, k_ll = jax.random.split(key, 3)
+    obs = self.env.reset(k_obs).obs
+    hl = self.high.init(k_hl, networks.hl_input(obs)) if self.cfg.hierarchical else None
+    ll = self.low.init(k_ll, self.low.input(obs, jnp.zeros((), jnp.int32)
+                                            if self.cfg.hierarchical else None))
+    return hl, ll
+
+  def init(self, key: jax.Array, hl: LevelParams | None = None,
+           ll: LevelParams | None = None) -> TrainState:
+    """A fresh training state; `hl` / `ll` replace the fresh parameters (for transfer)."""
+    k_params, k_start, rng = jax.random.split(key, 3)
+    fresh_hl, fresh_ll = self.init_params(k_params)
+    hl = hl if hl is not None else fresh_hl
+    ll = ll if ll is not None else fresh_ll
+    hl_state = (ppo.LevelState(params=hl, opt_state=ppo.make_optimizer(self.cfg.hl).init(hl.nets))
+                if hl is not None else None)
+    ll_state = ppo.LevelState(params=ll, opt_state=ppo.make_optimizer(self.cfg.ll).init(ll.nets))
+    carry = self.rollout.start(hl, k_start)
+    return TrainState(hl=hl_state, ll=ll_state, carry=carry, rng=rng,
+                      update=jnp.zeros((), jnp.int32))
+
+  def update(self, state: TrainState) -> tuple[TrainState, Metrics]:
+    """One training step: a rollout of `blocks_per_rollout` blocks, then PPO at both levels."""
+    cfg = self.cfg
+    rng, k_ll, k_hl = jax.random.split(state.rng, 3)
+    hl = state.hl.params if state.hl is not None else None
+    carry, blocks = self.rollout.run(hl, state.ll.params, state.carry, cfg.blocks_per_rollout)
+    ll_state, ll_terms = state.ll, _zero_terms()
+    if not cfg.freeze_ll:
+      ll_state, ll_terms = self._update_ll(state.ll, blocks, carry, k_ll)
+    hl_state, hl_terms = state.hl, _zero_terms()
+    if state.hl is not None and not cfg.freeze_hl:
+      hl_state, hl_terms = self._update_hl(state.hl, blocks, carry, k_hl)
+    new = TrainState(hl=hl_state, ll=ll_state, carry=carry, rng=rng, update=state.update + 1)
+    return new, self._metrics(blocks, ll_terms, hl_terms)
+
+  def _update_ll(self, level: ppo.LevelState, blocks: Block, carry: Carry,
+                 key: jax.Array) -> tuple[ppo.LevelState, PPOTerms]:
+    cfg = self.cfg
+    boot = self.low.value(level.params, self.rollout.ll_inputs(carry.env, carry.decision.subgoal))
+    adv, target = targets.ll_targets(blocks, boot, cfg.ll, cfg.ll_reward, cfg.ll_discount_mode)
+    s = blocks.ll
+    samples = ppo.Samples(inp=_flatten(s.inp, 3), action=_flatten(s.raw_action, 3),
+                          logp=s.logp.reshape(-1), adv=adv.reshape(-1), target=target.reshape(-1),
+                          weight=s.valid.reshape(-1).astype(jnp.float32))
+    level = self._with_normalizer(level, samples)
+    return ppo.update(level, samples, key, self.low.evaluate, ppo.make_optimizer(cfg.ll), cfg.ll)
+
+  def _update_hl(self, level: ppo.LevelState, blocks: Block, carry: Carry,
+                 key: jax.Array) -> tuple[ppo.LevelState, PPOTerms]:
+    cfg = self.cfg
+    adv, target = targets.hl_targets(blocks, carry.decision.value, cfg.hl)
+    d = blocks.decision
+    samples = ppo.Samples(inp=_flatten(d.hl_in, 2), action=d.subgoal.reshape(-1),
+                          logp=d.logp.reshape(-1), adv=adv.reshape(-1), target=target.reshape(-1),
+                          weight=jnp.ones_like(d.logp).reshape(-1))
+    level = self._with_normalizer(level, samples)
+    return ppo.update(level, samples, key, self.high.evaluate, ppo.make_optimizer(cfg.hl), cfg.hl)
+
+  @staticmethod
+  def _with_normalizer(level: ppo.LevelState, samples: ppo.Samples) -> ppo.LevelState:
+    normalizer = running_statistics.update(level.params.normalizer, samples.inp,
+                                           weights=samples.weight)
+    return level.replace(params=level.params.replace(normalizer=normalizer))
+
+  def _metrics(self, blocks: Block, ll_terms: PPOTerms, hl_terms: PPOTerms) -> Metrics:
+    s = blocks.ll
+    valid = s.valid.astype(jnp.float32)
+    n_valid = jnp.maximum(jnp.sum(valid), 1.0)
+    ends = (s.terminated | s.truncated).astype(jnp.float32)
+    hl_r, _, _ = targets.hl_rewards(blocks)
+    return Metrics(ll=ll_terms, hl=hl_terms, task_reward=jnp.sum(s.task_reward) / n_valid,
+                   guide_reward=jnp.sum(s.guide_reward) / n_valid, hl_reward=jnp.mean(hl_r),
+                   episodes=jnp.sum(ends), return_sum=jnp.sum(ends * s.episode_return),
+                   success_sum=jnp.sum(ends * s.success))
+
+  def evaluate(self, state: TrainState, key: jax.Array) -> EvalMetrics:
+    """One greedy episode in each of `cfg.eval_envs` envs on held-out layouts."""
+    return self.evaluate_params(state.hl.params if state.hl is not None else None,
+                                state.ll.params, key)
+
+  def evaluate_params(self, hl: LevelParams | None, ll: LevelParams,
+                      key: jax.Array) -> EvalMetrics:
+    """`evaluate` for given parameters."""
+    cfg = self.cfg
+    rollout = Rollout(cfg, self.eval_env, self.high, self.low)
+    carry = rollout.start(hl, key, num_envs=cfg.eval_envs)
+    n_blocks = math.ceil(cfg.env.time_limit / cfg.k)
+    _, blocks = rollout.run(hl, ll, carry, n_blocks, deterministic=True, restart=False)
+    s = blocks.ll
+    return EvalMetrics(episode_return=jnp.sum(s.task_reward, axis=(0, 1)),
+                       success=jnp.any(s.success, axis=(0, 1)),
+                       length=jnp.sum(s.valid, axis=(0, 1)))
+
+
+def make_train(cfg: TrainConfig) -> Trainer:
+  """Validates `cfg` and builds its trainer (envs compiled to MJX, layout pools drawn).
+
+  Raises:
+    ValueError: on an invalid config, with a one-line message.
+  """
+  cfg.validate()
+  env = make_env(cfg.body, layouts="train", config=cfg.env)
+  eval_env = make_env(cfg.body, layouts="eval", config=cfg.env)
+  return Trainer(cfg=cfg, env=env, eval_env=eval_env, high=HighLevel(cfg),
+                 low=LowLevel(cfg, env.action_size))

@@ -1,0 +1,86 @@
+"""The report's ratios, JSON and markdown from hand-made numbers (nothing is timed)."""
+
+import json
+
+import pytest
+
+from hrljax.bench import report
+from hrljax.bench.report import Meta, Result
+from hrljax.bench.timing import MemoryStats, Timing
+
+
+def _result(part, num_envs, steps, seconds, **kw):
+  return Result(part, num_envs, steps, 5, Timing(compile_s=2.0, times_s=(seconds,) * 3,
+                                                 memory=None), **kw)
+
+
+def _results():
+  """At 4096 envs: floor 1000, (a) 800, (b) 720, (c) 400, (d) 500 env steps/s."""
+  mem = MemoryStats(argument=3 * 2 ** 20, output=2 * 2 ** 20, alias=2 ** 20, temp=2 ** 20, code=0)
+  a = Result("a", 4096, 1000, 5, Timing(compile_s=1.5, times_s=(1.0, 1.25, 9.0), memory=mem))
+  return [_result("floor", 4096, 1000, 1.0), a, _result("b", 4096, 720, 1.0),
+          _result("c", 4096, 800, 2.0, note="one update"), _result("d", 4096, 1000, 2.0),
+          _result("a", 1024, 100, 1.0),
+          Result("c", 1024, 40960, 5, skipped="hrljax.hrl.train is not importable yet")]
+
+
+def _meta(backend="gpu"):
+  return Meta(date="2025-01-02T0304", backend=backend, device_kind="NVIDIA H100 80GB HBM3",
+              device_count=1, versions={"jax": "0.11.0", "mujoco": "4.0.1"}, body="ball",
+              config={"bench": {"arena": "full", "reps": 3}}, notes=("what is timed",))
+
+
+def test_result_throughput():
+  a = _results()[1]
+  assert a.timing.median_s == 1.25
+  assert a.env_steps_per_s == pytest.approx(800.0)
+  assert a.physics_steps_per_s == pytest.approx(4000.0)
+  assert a.timing.memory.total == 5 * 2 ** 20
+
+
+def test_ratios_and_targets():
+  ratios = {r.target.name: r for r in report.compute_ratios(_results(), "gpu")}
+  assert set(ratios) == {"b/a", "c/a", "c/d", "a/floor"}  # 1024 envs lacks the pairs
+  assert ratios["b/a"].value == pytest.approx(0.9) and ratios["b/a"].passed
+  assert ratios["c/a"].value == pytest.approx(0.5) and not ratios["c/a"].passed
+  assert ratios["c/d"].value == pytest.approx(0.8) and not ratios["c/d"].passed
+  assert ratios["a/floor"].value == pytest.approx(0.8) and ratios["a/floor"].passed
+  assert all(r.applies and r.num_envs == 4096 for r in ratios.values())
+  assert not any(r.applies for r in report.compute_ratios(_results(), "cpu"))
+
+
+def test_write_json_and_markdown(tmp_path):
+  json_path, md_path = report.write(str(tmp_path / "out" / "bench.json"), _meta(), _results())
+  assert json_path == str(tmp_path / "out" / "bench.json")
+  data = json.loads(open(json_path).read())
+  assert data["meta"]["device_kind"] == "NVIDIA H100 80GB HBM3"
+  assert data["meta"]["versions"]["mujoco"] == "4.0.1"
+  a = data["results"][1]
+  assert a["part"] == "a" and a["env_steps_per_s"] == pytest.approx(800.0)
+  assert a["physics_steps_per_s"] == pytest.approx(4000.0)
+  assert a["times_s"] == [1.0, 1.25, 9.0] and a["compile_s"] == 1.5
+  assert a["memory_bytes"]["total"] == 5 * 2 ** 20
+  assert data["results"][-1]["skipped"].startswith("hrljax.hrl.train")
+  assert data["results"][-1]["env_steps_per_s"] is None
+  ratios = {r["name"]: r for r in data["ratios"]}
+  assert ratios["c/d"] == dict(name="c/d", num_envs=4096, value=pytest.approx(0.8), minimum=1.0,
+                               passed=False, applies=True)
+
+  md = open(md_path).read()
+  assert md.startswith("# hrljax benchmark: ball on NVIDIA H100 80GB HBM3 (gpu)")
+  assert "| 4096 | (a) walls corridor physics | 800 | 4,000 | 1.25 | 1000 | 1.5 | 5 |" in md
+  assert "| 4096 | (b)/(a) | 0.90 | >= 0.9 | PASS |" in md
+  assert "| 4096 | (c)/(d) | 0.80 | >= 1 | MISS |" in md
+  assert "| 4096 | floor/(a) |" not in md and "| 4096 | (a)/floor | 0.80 | >= 0.8 | PASS |" in md
+  assert "skipped: hrljax.hrl.train is not importable yet" in md
+  assert "- what is timed" in md and "one update" in md
+
+
+def test_targets_off_gpu_are_information():
+  md = report.markdown(_meta("cpu"), _results())
+  assert "PASS (info: target is for one GPU at >= 4096 envs)" in md
+
+
+def test_default_prefix():
+  assert report.default_prefix("ant-3legs", "NVIDIA H100 80GB HBM3", "2025-01-02T0304") == (
+      "results/bench-ant-3legs-nvidia-h100-80gb-hbm3-2025-01-02t0304")
