@@ -10,7 +10,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 
 opt = $(if $($(1)),--$(2) $($(1)))
-TRAIN_FLAGS = $(call opt,BODY,body) $(call opt,AGENT,agent) $(call opt,STEPS,steps) \
+TRAIN_FLAGS = $(call opt,BODY,body) $(call opt,AGENT,agent) $(call opt,STEPS,total-steps) \
               $(call opt,SEED,seed) $(call opt,RUN,run)
 
 .PHONY: setup train transfer render bench test clean-venv

@@ -8,3 +8,9 @@ import logging as _logging
 # we run MJX's JAX implementation only, so that line is noise.
 _logging.getLogger("mujoco.mjx").setLevel(_logging.ERROR)
 _logging.getLogger("mujoco").setLevel(_logging.ERROR)
+
+
+def load_policy(run_dir: str, deterministic: bool = True):
+  """The trained agent of a run directory; see `hrljax.policy.load_policy`."""
+  from hrljax.policy import load_policy as _load
+  return _load(run_dir, deterministic)

@@ -70,6 +70,7 @@ class LLStep:
     truncated: (B,) the episode hit its time limit on this step.
     success: (B,) the walker reached the goal on this step.
     valid: (B,) the episode was still running when this step began.
+    pos: (B, 2) walker position after the step, metres.
     episode_return: (B,) task return of the episode up to this step.
   """
 
@@ -83,6 +84,7 @@ class LLStep:
   truncated: jax.Array
   success: jax.Array
   valid: jax.Array
+  pos: jax.Array
   episode_return: jax.Array
 
 
@@ -150,7 +152,7 @@ class Rollout:
                   task_reward=jnp.where(active, stepped.reward, 0.0),
                   guide_reward=jnp.where(active, guide, 0.0),
                   terminated=active & info.terminated, truncated=active & info.truncated,
-                  success=active & info.success, valid=active,
+                  success=active & info.success, valid=active, pos=stepped.obs.pos,
                   episode_return=info.episode_return)
     return stepped, step
 

@@ -23,6 +23,14 @@ def _gae_batch(r, v, v_tp1, discount, cont, lam):
       r, v, v_tp1, discount, cont, lam)
 
 
+def ll_rewards(blocks: Block, reward: str) -> jax.Array:
+  """The reward stream the LL is trained on, [n_blocks, k, B]: the guiding reward ('guide')
+  or the task reward ('task')."""
+  if reward not in ("guide", "task"):
+    raise ValueError(f"reward must be 'guide' or 'task', got {reward!r}")
+  return blocks.ll.guide_reward if reward == "guide" else blocks.ll.task_reward
+
+
 def ll_targets(blocks: Block, bootstrap: jax.Array, ppo: PPOConfig, reward: str,
                discount_mode: str) -> tuple[jax.Array, jax.Array]:
   """LL advantages and value targets, [n_blocks * k, B] (time-major, blocks in order).
@@ -36,7 +44,7 @@ def ll_targets(blocks: Block, bootstrap: jax.Array, ppo: PPOConfig, reward: str,
   """
   s = blocks.ll
   n, k, b = s.value.shape
-  r = (s.guide_reward if reward == "guide" else s.task_reward) * ppo.reward_scale
+  r = ll_rewards(blocks, reward) * ppo.reward_scale
   next_first = jnp.concatenate([s.value[1:, 0], bootstrap[None]], axis=0)
   last_next = jnp.where(s.truncated[:, -1], blocks.ll_value_end, next_first)
   v_tp1 = jnp.concatenate([s.value[:, 1:], last_next[:, None]], axis=1)

@@ -38,7 +38,7 @@ class TrainState:
 
   hl: ppo.LevelState | None
   ll: ppo.LevelState
-  carry: Carry
+  carry: Carry | None
   rng: jax.Array
   update: jax.Array
 
@@ -129,19 +129,34 @@ class Trainer:
                                             if self.cfg.hierarchical else None))
     return hl, ll
 
+  def init_levels(self, key: jax.Array, hl: LevelParams | None = None,
+                  ll: LevelParams | None = None) -> tuple[ppo.LevelState | None, ppo.LevelState]:
+    """Fresh level states (parameters, normalisers, optimiser states); `hl` / `ll` replace the
+    fresh parameters and normalisers (for transfer); optimiser states always start fresh."""
+    fresh_hl, fresh_ll = self.init_params(key)
+    hl = hl if hl is not None else fresh_hl
+    ll = ll if ll is not None else fresh_ll
+    if self.cfg.hierarchical and hl is None:
+      raise ValueError("a hierarchical agent needs HL parameters")
+    hl_state = (ppo.LevelState(params=hl, opt_state=ppo.make_optimizer(self.cfg.hl).init(hl.nets))
+                if self.cfg.hierarchical else None)
+    ll_state = ppo.LevelState(params=ll, opt_state=ppo.make_optimizer(self.cfg.ll).init(ll.nets))
+    return hl_state, ll_state
+
   def init(self, key: jax.Array, hl: LevelParams | None = None,
            ll: LevelParams | None = None) -> TrainState:
     """A fresh training state; `hl` / `ll` replace the fresh parameters (for transfer)."""
-    k_params, k_start, rng = jax.random.split(key, 3)
-    fresh_hl, fresh_ll = self.init_params(k_params)
-    hl = hl if hl is not None else fresh_hl
-    ll = ll if ll is not None else fresh_ll
-    hl_state = (ppo.LevelState(params=hl, opt_state=ppo.make_optimizer(self.cfg.hl).init(hl.nets))
-                if hl is not None else None)
-    ll_state = ppo.LevelState(params=ll, opt_state=ppo.make_optimizer(self.cfg.ll).init(ll.nets))
-    carry = self.rollout.start(hl, k_start)
-    return TrainState(hl=hl_state, ll=ll_state, carry=carry, rng=rng,
-                      update=jnp.zeros((), jnp.int32))
+    k_params, rng = jax.random.split(key)
+    hl_state, ll_state = self.init_levels(k_params, hl, ll)
+    return self.restart(TrainState(hl=hl_state, ll=ll_state, carry=None, rng=rng,
+                                   update=jnp.zeros((), jnp.int32)))
+
+  def restart(self, state: TrainState) -> TrainState:
+    """Starts fresh episodes in every env (and the HL's first decisions), keyed by the state's
+    key. Everything else is kept; the state's carry may be None."""
+    rng, k_start = jax.random.split(state.rng)
+    hl = state.hl.params if state.hl is not None else None
+    return state.replace(carry=self.rollout.start(hl, k_start), rng=rng)
 
   def update(self, state: TrainState) -> tuple[TrainState, Metrics]:
     """One training step: a rollout of `blocks_per_rollout` blocks, then PPO at both levels."""

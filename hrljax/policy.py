@@ -1,0 +1,114 @@
+"""`hrljax.load_policy(run_dir)`: a trained agent that acts in one env, outside training.
+
+    policy = hrljax.load_policy("runs/hrl-ball-20261213-120000")
+    env = make_env(policy.config.body, layouts="eval", config=policy.config.env)
+    state, carry = env.reset(key), policy.initial_carry()
+    action, carry = policy.act(state.obs, key, carry)
+
+The carry holds the HL's current subgoal and the step within its block: the HL picks a new
+subgoal whenever the step is 0, every `k` steps. Normalisers are applied inside `act`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from hrljax.envs.corridor import Obs
+from hrljax.hrl import networks
+from hrljax.hrl.agent import HighLevel, LevelParams, LowLevel
+from hrljax.hrl.config import TrainConfig
+from hrljax.hrl.train import Trainer, make_train
+from hrljax.run import checkpoint
+from hrljax.run.errors import UserError
+from hrljax.run.loop import CHECKPOINT_DIR, load_config
+
+
+@struct.dataclass
+class PolicyCarry:
+  """What a policy carries between the steps of one env.
+
+  Attributes:
+    subgoal: () int32 the HL's current subgoal (0 and unused for flat agents).
+    step_in_block: () int32 steps taken under it; a new subgoal is chosen when it is 0.
+  """
+
+  subgoal: jax.Array
+  step_in_block: jax.Array
+
+
+@dataclasses.dataclass(frozen=True)
+class Policy:
+  """A trained agent.
+
+  Attributes:
+    config: the run's `TrainConfig`.
+    hl_params: the HL's `LevelParams` (networks and normaliser); None for flat agents.
+    ll_params: the LL's (or the flat policy's) `LevelParams`.
+    update: the update the parameters were saved at.
+    action_size: the body's number of actuators.
+    deterministic: act greedily (the mode at both levels), as evaluation does.
+  """
+
+  config: TrainConfig
+  hl_params: LevelParams | None
+  ll_params: LevelParams
+  update: int
+  action_size: int
+  deterministic: bool = True
+
+  def initial_carry(self) -> PolicyCarry:
+    """The carry at an episode's start (a subgoal is chosen at the first step)."""
+    return PolicyCarry(subgoal=jnp.zeros((), jnp.int32), step_in_block=jnp.zeros((), jnp.int32))
+
+  def act(self, obs: Obs, key: jax.Array, carry: PolicyCarry) -> tuple[jax.Array, PolicyCarry]:
+    """One env's action (action_size,) in [-1, 1] for observation `obs`, and the next carry."""
+    return _act_jit(self.config, self.action_size, self.deterministic, self.hl_params,
+                    self.ll_params, obs, key, carry)
+
+
+def _act_impl(cfg: TrainConfig, action_size: int, deterministic: bool,
+              hl: LevelParams | None, ll: LevelParams, obs: Obs, key: jax.Array,
+              carry: PolicyCarry) -> tuple[jax.Array, PolicyCarry]:
+  high, low = HighLevel(cfg), LowLevel(cfg, action_size)
+  k_hl, k_ll = jax.random.split(key)
+  subgoal = carry.subgoal
+  if hl is not None:
+    chosen, _, _ = high.act(hl, networks.hl_input(obs), k_hl, deterministic)
+    subgoal = jnp.where(carry.step_in_block == 0, chosen, carry.subgoal)
+  inp = low.input(obs, subgoal if cfg.hierarchical else None)
+  _, action, _, _ = low.act(ll, inp, k_ll, deterministic)
+  step = (carry.step_in_block + 1) % cfg.k
+  return action, PolicyCarry(subgoal=subgoal.astype(jnp.int32), step_in_block=step)
+
+
+_act_jit = jax.jit(_act_impl, static_argnums=(0, 1, 2))
+
+
+def _levels_like(trainer: Trainer):
+  return jax.eval_shape(lambda k: trainer.init_levels(k), jax.random.PRNGKey(0))
+
+
+def load_policy(run_dir: str, deterministic: bool = True) -> Policy:
+  """The agent of a run directory's newest checkpoint.
+
+  Raises:
+    UserError: when `run_dir` is not a run directory or holds no checkpoint.
+  """
+  cfg = load_config(run_dir)
+  trainer = make_train(cfg)
+  hl_like, ll_like = _levels_like(trainer)
+  ckpt_dir = f"{run_dir}/{CHECKPOINT_DIR}"
+  like = checkpoint.Checkpoint(hl=hl_like, ll=ll_like,
+                               rng=jax.ShapeDtypeStruct((2,), jnp.uint32),
+                               update=jax.ShapeDtypeStruct((), jnp.int32))
+  try:
+    saved = checkpoint.restore(ckpt_dir, like)
+  except FileNotFoundError as e:
+    raise UserError(f"{run_dir} holds no checkpoint yet") from e
+  return Policy(config=cfg, hl_params=saved.hl.params if saved.hl is not None else None,
+                ll_params=saved.ll.params, update=int(saved.update),
+                action_size=trainer.env.action_size, deterministic=deterministic)

@@ -1,0 +1,88 @@
+"""`python -m hrljax.train` (`make train`): trains an agent in a run directory.
+
+Every `TrainConfig` field is a flag (`--help` lists them with their defaults). `--arena`
+picks the arena preset the env starts from; with no flags at all the defaults fit the machine:
+a short-arena run of a few minutes on a CPU, a full-size run on a GPU.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from typing import Annotated, Literal
+
+import jax
+import tyro
+
+from hrljax.envs import ARENAS, make_config
+from hrljax.hrl.config import TrainConfig
+from hrljax.run import loop
+from hrljax.run import cache
+from hrljax.run.errors import UserError, cli
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainArgs:
+  """Train an agent on the walls corridor.
+
+  Attributes:
+    config: the run's configuration.
+    run: run directory (default runs/<agent>-<body>-<timestamp>); an existing run of the same
+      config resumes (only --total-steps may change), one of another config is refused.
+    arena: the arena preset the env config starts from (default: short on a CPU, full on a
+      GPU); --env.arena.* flags change single fields of it.
+    time_budget_s: stop after about this many seconds, evaluated and checkpointed, so that a
+      later call with the same RUN resumes (for command time limits).
+  """
+
+  config: Annotated[TrainConfig, tyro.conf.arg(name="")]
+  run: str | None = None
+  arena: Literal[tuple(ARENAS)] | None = None
+  time_budget_s: float | None = None
+
+
+def on_gpu() -> bool:
+  """Whether JAX's default backend is an accelerator."""
+  return jax.default_backend() != "cpu"
+
+
+def machine_defaults(arena: str | None) -> TrainConfig:
+  """The embedded default run for this machine: short-arena ball for a few minutes on a CPU,
+  a full-size run on a GPU."""
+  if on_gpu():
+    return TrainConfig(env=make_config(arena or "full"), num_envs=2048,
+                       total_steps=100_000_000, eval_every=25, eval_envs=256,
+                       checkpoint_every=50)
+  return TrainConfig(env=make_config(arena or "short"), num_envs=32, total_steps=400_000,
+                     eval_every=25, eval_envs=16, checkpoint_every=25)
+
+
+def preparse_arena(argv: list[str]) -> str | None:
+  """The value of `--arena` in `argv`, read before the full parse (it sets defaults)."""
+  p = argparse.ArgumentParser(add_help=False)
+  p.add_argument("--arena", default=None)
+  known, _ = p.parse_known_args(argv)
+  if known.arena is not None and known.arena not in ARENAS:
+    raise UserError(f"unknown arena {known.arena!r}; valid arenas: {', '.join(ARENAS)}")
+  return known.arena
+
+
+def parse(argv: list[str], defaults: TrainConfig, prog: str = "hrljax.train") -> TrainArgs:
+  """Parses `argv` into `TrainArgs` on top of `defaults` (tyro; `--help` exits here)."""
+  return tyro.cli(TrainArgs, args=argv, prog=prog,
+                  default=TrainArgs(config=defaults))
+
+
+def main(argv: list[str]) -> int:
+  cache.enable()
+  args = parse(argv, machine_defaults(preparse_arena(argv)))
+  cfg = args.config
+  cfg.validate()
+  summary = loop.train(cfg, args.run or loop.default_run_dir(cfg),
+                       time_budget_s=args.time_budget_s)
+  return 0 if summary else 1
+
+
+if __name__ == "__main__":
+  sys.exit(cli(main))

@@ -1,0 +1,185 @@
+"""`python -m hrljax.transfer` (`make transfer SRC=ball DST=ant`): moves a trained HL to
+another body and trains that body's LL from guiding rewards only.
+
+The HL (parameters and observation normaliser) comes from SRC's newest run under `runs/` (or
+from `--ckpt <run dir>`) and stays frozen (`--hl frozen`, default) or is finetuned
+(`--hl finetune`). The LL starts fresh (`--ll fresh`, default; the only choice when the two
+bodies' LL observation or action sizes differ) or from SRC's LL (`--ll finetune`). With
+`--agent flat` a flat baseline run is finetuned (or retrained) on DST instead. Every other
+`TrainConfig` field is a flag, defaulting to the source run's value; the arena, control step
+and HL inputs must match the source.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import glob
+import os
+import sys
+
+import jax
+
+from hrljax.envs import BODIES
+from hrljax.hrl.config import AGENTS, TrainConfig
+from hrljax.policy import load_policy
+from hrljax.run import cache, configio, loop
+from hrljax.run.errors import UserError, cli
+from hrljax.train import parse
+
+HL_MODES = ("frozen", "finetune")
+LL_MODES = ("fresh", "finetune")
+
+MUST_MATCH = ("env", "k", "net.conv_features", "net.conv_patches", "net.hl_hidden")
+"""Fields a transferred HL needs unchanged: the arena, control step and every env setting
+(the HL's inputs and the task), the subgoal period, and the HL network's shape."""
+
+
+def find_source(body: str, agent: str, root: str = "runs") -> str:
+  """The newest run directory under `root` of `agent` on `body` holding a checkpoint.
+
+  Raises:
+    UserError: when there is none, saying which `make train` command makes one.
+  """
+  runs = []
+  for config_path in glob.glob(os.path.join(root, "*", loop.CONFIG_FILE)):
+    run_dir = os.path.dirname(config_path)
+    try:
+      cfg = loop.load_config(run_dir)
+    except UserError:
+      continue
+    ckpts = os.path.join(run_dir, loop.CHECKPOINT_DIR)
+    if cfg.body == body and cfg.agent == agent and os.path.isdir(ckpts) and os.listdir(ckpts):
+      runs.append((os.path.getmtime(ckpts), run_dir))
+  if not runs:
+    extra = "" if agent == "hrl" else f" AGENT={agent}"
+    raise UserError(f"no {agent} run of {body} under {root}/; make one with "
+                    f"`make train BODY={body}{extra}` or give CKPT=<run dir>")
+  return max(runs)[1]
+
+
+def _get(cfg, dotted: str):
+  for part in dotted.split("."):
+    cfg = getattr(cfg, part)
+  return cfg
+
+
+def incompatible(src: TrainConfig, dst: TrainConfig) -> list[str]:
+  """The `MUST_MATCH` fields (dotted, down to single env fields) that differ."""
+  out = []
+  for name in MUST_MATCH:
+    a, b = _get(src, name), _get(dst, name)
+    if dataclasses.is_dataclass(a):
+      out += [f"{name}.{d}" for d in configio.differences(a, b)]
+    elif a != b:
+      out.append(name)
+  return out
+
+
+def _preparse(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
+  p = argparse.ArgumentParser(add_help=False)
+  p.add_argument("--src")
+  p.add_argument("--dst")
+  p.add_argument("--ckpt")
+  p.add_argument("--hl", default="frozen")
+  p.add_argument("--ll", default=None)
+  return p.parse_known_args(argv)
+
+
+HELP = """usage: hrljax.transfer --src BODY --dst BODY [--ckpt RUN_DIR] [--hl frozen|finetune]
+                       [--ll fresh|finetune] [any hrljax.train flag]
+
+Transfers the HL trained on SRC to DST and trains DST's LL from guiding rewards only.
+  --src BODY         source body; its newest run under runs/ is used unless --ckpt is given
+  --dst BODY         destination body
+  --ckpt RUN_DIR     the source run directory
+  --hl MODE          frozen (default) or finetune
+  --ll MODE          fresh (default for hrl) or finetune (source LL; sizes must match;
+                     default for flat agents)
+The remaining flags are those of `python -m hrljax.train --help`; they default to the source
+run's values (seed, total steps, num envs, PPO settings ...)."""
+
+
+def _check_body(name: str, what: str) -> None:
+  if name is None:
+    raise UserError(f"give {what.upper()}=<body> (--{what}); bodies: {', '.join(BODIES)}")
+  if name not in BODIES:
+    raise UserError(f"unknown {what} body {name!r}; valid bodies: {', '.join(BODIES)}")
+
+
+def _requested_agent(rest: list[str]) -> str:
+  p = argparse.ArgumentParser(add_help=False)
+  p.add_argument("--agent", default="hrl")
+  agent = p.parse_known_args(rest)[0].agent
+  if agent not in AGENTS:
+    raise UserError(f"unknown agent {agent!r}; valid agents: {', '.join(AGENTS)}")
+  return agent
+
+
+def plan(argv: list[str]):
+  """Resolves a transfer request into (src_dir, src_cfg, dst_cfg, hl_mode, ll_mode, run_dir,
+  time budget).
+
+  Raises:
+    UserError: on any bad request, with a one-line message.
+  """
+  known, rest = _preparse(argv)
+  _check_body(known.src, "src")
+  _check_body(known.dst, "dst")
+  if known.hl not in HL_MODES:
+    raise UserError(f"unknown HL mode {known.hl!r}; valid: {', '.join(HL_MODES)}")
+  if known.ll is not None and known.ll not in LL_MODES:
+    raise UserError(f"unknown LL mode {known.ll!r}; valid: {', '.join(LL_MODES)}")
+  agent = _requested_agent(rest)
+  src_dir = known.ckpt or find_source(known.src, agent)
+  src = loop.load_config(src_dir)
+  if src.body != known.src:
+    raise UserError(f"{src_dir} is a run of {src.body}, not of SRC={known.src}")
+  if src.agent != agent:
+    kind = "flat" if not src.hierarchical else "HRL"
+    raise UserError(f"{src_dir} is a {kind} run ({src.agent}), not an {agent} source; pass "
+                    f"AGENT={src.agent} or another CKPT")
+  hierarchical = src.hierarchical
+  ll_mode = known.ll or ("fresh" if hierarchical else "finetune")
+  defaults = dataclasses.replace(src, body=known.dst, freeze_hl=hierarchical and
+                                 known.hl == "frozen", freeze_ll=False)
+  args = parse(rest, defaults, prog="hrljax.transfer")
+  dst = args.config
+  dst.validate()
+  bad = incompatible(src, dst)
+  if bad:
+    raise UserError(f"the source run {src_dir} and the transfer differ in {', '.join(bad)}; "
+                    f"an HL only transfers between identical arenas, control steps and HL "
+                    f"inputs")
+  if dst.agent != src.agent:
+    raise UserError(f"the transfer's agent {dst.agent} differs from the source's {src.agent}")
+  tag = f"from-{known.src}-hl-{known.hl}-ll-{ll_mode}" if hierarchical else f"from-{known.src}"
+  run_dir = args.run or loop.default_run_dir(dst, tag=tag)
+  return src_dir, src, dst, known.hl, ll_mode, run_dir, args.time_budget_s
+
+
+def main(argv: list[str]) -> int:
+  if "-h" in argv or "--help" in argv:
+    print(HELP)
+    return 0
+  cache.enable()
+  src_dir, src, dst, hl_mode, ll_mode, run_dir, budget = plan(argv)
+  source = load_policy(src_dir)
+  hl = source.hl_params
+  ll = None
+  if ll_mode == "finetune":
+    from hrljax.hrl.train import make_train
+    fresh_ll = jax.eval_shape(lambda k: make_train(dst).init_params(k)[1], jax.random.PRNGKey(0))
+    sizes = lambda tree: [x.shape for x in jax.tree.leaves(tree)]
+    if sizes(fresh_ll) != sizes(source.ll_params):
+      raise UserError(f"LL=finetune needs equal LL observation and action sizes; {src.body} and "
+                      f"{dst.body} differ: use LL=fresh")
+    ll = source.ll_params
+  info = {"source_run": src_dir, "source_update": source.update, "src": src.body,
+          "dst": dst.body, "hl": hl_mode if src.hierarchical else None, "ll": ll_mode}
+  loop.train(dst, run_dir, hl=hl, ll=ll, source=info, time_budget_s=budget)
+  return 0
+
+
+if __name__ == "__main__":
+  sys.exit(cli(main))

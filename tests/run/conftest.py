@@ -1,0 +1,28 @@
+"""Fixtures of the run-machinery tests: one tiny config and one tiny trained source run."""
+
+import dataclasses
+
+import pytest
+
+from hrljax.envs import make_config
+from hrljax.hrl.config import PPOConfig, TrainConfig
+from hrljax.run import loop
+
+
+def tiny_config(**overrides) -> TrainConfig:
+  """Ball on the short arena, 8 envs, k=5, 2 blocks a rollout (80 env steps an update)."""
+  cfg = TrainConfig(body="ball", env=make_config("short", time_limit=40), num_envs=8, k=5,
+                    blocks_per_rollout=2, total_steps=160, eval_every=1, eval_envs=2,
+                    checkpoint_every=1,
+                    hl=PPOConfig(discount=0.97, entropy_cost=1e-2, num_minibatches=2,
+                                 update_epochs=2),
+                    ll=PPOConfig(num_minibatches=2, update_epochs=2))
+  return dataclasses.replace(cfg, **overrides)
+
+
+@pytest.fixture(scope="session")
+def source_run(tmp_path_factory) -> str:
+  """A finished two-update HRL run of ball, the source of the transfer tests."""
+  run_dir = str(tmp_path_factory.mktemp("runs") / "hrl-ball-source")
+  loop.train(tiny_config(), run_dir, log=lambda *_: None)
+  return run_dir

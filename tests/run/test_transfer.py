@@ -1,0 +1,119 @@
+"""`make transfer`: the frozen HL stays the source's, the LL learns from guiding rewards only,
+HLs move between bodies of other sizes, and bad requests end in one-line errors."""
+
+import dataclasses
+import json
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from hrljax import transfer
+from hrljax.hrl import guiding, networks, targets
+from hrljax.hrl.train import make_train
+from hrljax.policy import load_policy
+from hrljax.run import configio, loop
+from hrljax.run.errors import cli
+
+from tests.run.conftest import tiny_config
+
+
+def _same(a, b) -> bool:
+  la, lb = jax.tree.leaves(a), jax.tree.leaves(b)
+  return len(la) == len(lb) and all(np.array_equal(np.asarray(x), np.asarray(y))
+                                    for x, y in zip(la, lb))
+
+
+def _error(argv, capsys) -> str:
+  assert cli(transfer.main, argv) == 2
+  err = capsys.readouterr().err.strip()
+  assert err.startswith("error: ") and "\n" not in err and "Traceback" not in err
+  return err
+
+
+def _fake_run(root, name, cfg) -> str:
+  run_dir = os.path.join(root, name)
+  os.makedirs(os.path.join(run_dir, loop.CHECKPOINT_DIR, "1"))
+  configio.save(cfg, os.path.join(run_dir, loop.CONFIG_FILE))
+  return run_dir
+
+
+def test_frozen_transfer_keeps_the_source_hl_bitwise(source_run, tmp_path):
+  run_dir = str(tmp_path / "to-damaged")
+  argv = ["--src", "ball", "--dst", "damaged-ball", "--ckpt", source_run, "--ll", "finetune",
+          "--run", run_dir]
+  assert cli(transfer.main, argv) == 0
+  src, dst = load_policy(source_run), load_policy(run_dir)
+  assert dst.config.body == "damaged-ball" and dst.config.freeze_hl
+  assert dst.update == 2
+  assert _same(dst.hl_params, src.hl_params)
+  assert not _same(dst.ll_params.nets, src.ll_params.nets)
+  info = json.load(open(os.path.join(run_dir, loop.SOURCE_FILE)))
+  assert info["source_run"] == source_run and info["hl"] == "frozen" and info["ll"] == "finetune"
+
+
+def test_ll_reward_stream_is_the_guiding_reward_alone(source_run):
+  """Recomputes Eq. (1)'s dense terms from the rollout's positions: the LL's training rewards
+  equal them exactly, so no task-reward term reaches the LL."""
+  cfg = dataclasses.replace(load_policy(source_run).config, body="damaged-ball", freeze_hl=True)
+  trainer = make_train(cfg)
+  hl = load_policy(source_run).hl_params
+  state = jax.jit(lambda k: trainer.init(k, hl))(jax.random.PRNGKey(1))
+  _, blocks = jax.jit(lambda s: trainer.rollout.run(s.hl.params, s.ll.params, s.carry, 2))(state)
+  stream = np.asarray(targets.ll_rewards(blocks, cfg.ll_reward))
+  s = jax.device_get(blocks.ll)
+  start = np.asarray(blocks.decision.start_pos)[:, None]
+  g = guiding.SUBGOAL_DIRECTIONS[np.asarray(blocks.decision.subgoal)][:, None]
+  expected = np.sum((s.pos - start) * g, axis=-1) / cfg.k * s.valid
+  np.testing.assert_allclose(stream, expected, atol=1e-5)
+  assert np.abs(s.task_reward).max() > 0.1 and not np.allclose(stream, s.task_reward)
+
+
+@pytest.mark.parametrize("body", ["ant", "ant-1leg"])
+def test_hl_drives_bodies_of_other_sizes(source_run, body):
+  """The ball's HL takes the first decisions of an Ant (8 actions) and a one-legged Ant (2)."""
+  src = load_policy(source_run)
+  trainer = make_train(dataclasses.replace(src.config, body=body, freeze_hl=True))
+  assert trainer.env.action_size == {"ant": 8, "ant-1leg": 2}[body]
+  state = jax.jit(lambda k: trainer.init(k, src.hl_params))(jax.random.PRNGKey(2))
+  assert _same(state.hl.params, src.hl_params)
+  d = state.carry.decision
+  logits = trainer.high.logits(src.hl_params, d.hl_in)
+  expected = jnp.take_along_axis(jax.nn.log_softmax(logits), d.subgoal[:, None], 1)[:, 0]
+  np.testing.assert_allclose(np.asarray(d.logp), np.asarray(expected), atol=1e-5)
+
+
+def test_unknown_body_or_agent(capsys):
+  assert "valid bodies" in _error(["--src", "ball", "--dst", "octopus"], capsys)
+  assert "valid agents" in _error(["--src", "ball", "--dst", "ant", "--agent", "ppo"], capsys)
+  assert "HL mode" in _error(["--src", "ball", "--dst", "ant", "--hl", "thaw"], capsys)
+
+
+def test_missing_or_unreadable_source(tmp_path, monkeypatch, capsys):
+  monkeypatch.chdir(tmp_path)
+  assert "make train BODY=ant" in _error(["--src", "ant", "--dst", "ant-1leg"], capsys)
+  assert "not a run directory" in _error(["--src", "ball", "--dst", "ant", "--ckpt",
+                                          str(tmp_path / "nowhere")], capsys)
+  bad = tmp_path / "broken"
+  bad.mkdir()
+  (bad / loop.CONFIG_FILE).write_text("{not json")
+  assert "cannot read" in _error(["--src", "ball", "--dst", "ant", "--ckpt", str(bad)], capsys)
+
+
+def test_flat_run_is_not_an_hrl_source(tmp_path, capsys):
+  flat = _fake_run(str(tmp_path), "flat-ball", tiny_config(agent="flat"))
+  assert "flat run" in _error(["--src", "ball", "--dst", "ant", "--ckpt", flat], capsys)
+
+
+def test_incompatible_arenas_are_named(source_run, capsys):
+  err = _error(["--src", "ball", "--dst", "ant", "--ckpt", source_run,
+                "--env.arena.n-walls", "4", "--env.control-dt", "0.04"], capsys)
+  assert "env.arena.n_walls" in err and "env.control_dt" in err
+
+
+def test_finetuning_an_ll_of_another_size_is_refused(source_run, capsys):
+  err = _error(["--src", "ball", "--dst", "ant", "--ckpt", source_run, "--ll", "finetune"],
+               capsys)
+  assert "LL=fresh" in err
