@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import contextlib as _contextlib
+import io as _io
 import logging as _logging
 
-# mujoco.mjx tries to import the optional Warp backend and logs a failure when it is absent;
+# mujoco.mjx tries to import the optional Warp backend and prints a failure when it is absent;
 # we run MJX's JAX implementation only, so that line is noise.
 _logging.getLogger("mujoco.mjx").setLevel(_logging.ERROR)
 _logging.getLogger("mujoco").setLevel(_logging.ERROR)
+with _contextlib.redirect_stdout(_io.StringIO()):
+  from mujoco import mjx as _mjx  # noqa: F401
 
 
 def load_policy(run_dir: str, deterministic: bool = True):
