@@ -52,10 +52,11 @@ def machine_defaults(arena: str | None) -> TrainConfig:
   a full-size run on a GPU."""
   if on_gpu():
     return TrainConfig(env=make_config(arena or "full"), num_envs=2048,
-                       total_steps=100_000_000, eval_every=25, eval_envs=256,
-                       checkpoint_every=50)
-  return TrainConfig(env=make_config(arena or "short"), num_envs=32, total_steps=400_000,
-                     eval_every=25, eval_envs=16, checkpoint_every=25)
+                       total_steps=100_000_000, hl_warmup_steps=5_000_000, eval_every=25,
+                       eval_envs=256, checkpoint_every=50)
+  return TrainConfig(env=make_config(arena or "short"), num_envs=64, total_steps=600_000,
+                     hl_warmup_steps=200_000, eval_every=20, eval_envs=16,
+                     checkpoint_every=20)
 
 
 def preparse_arena(argv: list[str]) -> str | None:

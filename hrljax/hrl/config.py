@@ -91,6 +91,9 @@ class TrainConfig:
       boundary: every subgoal an independent task).
     freeze_hl: do not update the HL (nor its observation normaliser).
     freeze_ll: do not update the LL (nor its observation normaliser).
+    hl_warmup_steps: env steps at the start during which the HL is not updated: its nearly
+      uniform initial policy hands the LL every subgoal direction, so the LL learns to follow
+      them before the HL starts relying on it.
     hl: PPO settings of the HL.
     ll: PPO settings of the LL.
     net: network sizes.
@@ -111,6 +114,7 @@ class TrainConfig:
   ll_discount_mode: Literal["constant", "block"] = "constant"
   freeze_hl: bool = False
   freeze_ll: bool = False
+  hl_warmup_steps: int = 0
   hl: PPOConfig = PPOConfig(discount=0.97, entropy_cost=1e-2, num_minibatches=4)
   ll: PPOConfig = PPOConfig()
   net: NetConfig = NetConfig()
@@ -134,6 +138,11 @@ class TrainConfig:
     return max(1, -(-self.total_steps // self.steps_per_update))
 
   @property
+  def hl_warmup_updates(self) -> int:
+    """Updates during which the HL is held at its initial parameters."""
+    return -(-self.hl_warmup_steps // self.steps_per_update)
+
+  @property
   def hierarchical(self) -> bool:
     """Whether the agent has an HL (else it is a flat baseline)."""
     return self.agent in ("hrl", "hrl-noguide")
@@ -150,6 +159,8 @@ class TrainConfig:
       raise ValueError(f"unknown body {self.body!r}; valid bodies: {', '.join(BODIES)}")
     if self.agent not in AGENTS:
       raise ValueError(f"unknown agent {self.agent!r}; valid agents: {', '.join(AGENTS)}")
+    if self.hl_warmup_steps < 0:
+      raise ValueError(f"hl_warmup_steps must be >= 0, got {self.hl_warmup_steps}")
     for name in ("num_envs", "k", "blocks_per_rollout", "total_steps", "eval_envs",
                  "eval_every", "checkpoint_every"):
       if getattr(self, name) < 1:

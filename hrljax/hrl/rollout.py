@@ -171,10 +171,19 @@ class Rollout:
     block = Block(ll=steps, decision=carry.decision, ll_value_end=ll_end, hl_value_end=hl_end)
     return Carry(env=env, decision=decision, rng=rng), block
 
-  def start(self, hl: LevelParams | None, key: jax.Array, num_envs: int | None = None) -> Carry:
-    """Resets `num_envs` envs (default: the training batch) and takes the first decision."""
-    k_env, k_hl, rng = jax.random.split(key, 3)
-    states = jax.vmap(self.env.reset)(jax.random.split(k_env, num_envs or self.cfg.num_envs))
+  def start(self, hl: LevelParams | None, key: jax.Array, num_envs: int | None = None,
+            stagger: bool = False) -> Carry:
+    """Resets `num_envs` envs (default: the training batch) and takes the first decision.
+
+    With `stagger`, each env's first episode starts at a random step count in
+    [0, time_limit), so that the batch's episodes do not all end (and restart) together.
+    """
+    k_env, k_hl, k_stagger, rng = jax.random.split(key, 4)
+    n = num_envs or self.cfg.num_envs
+    states = jax.vmap(self.env.reset)(jax.random.split(k_env, n))
+    if stagger:
+      offset = jax.random.randint(k_stagger, (n,), 0, self.cfg.env.time_limit)
+      states = states.replace(info=states.info.replace(step=offset.astype(jnp.int32)))
     return Carry(env=states, decision=self.decide(hl, states, k_hl), rng=rng)
 
   def run(self, hl: LevelParams | None, ll: LevelParams, carry: Carry, n_blocks: int,

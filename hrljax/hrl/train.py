@@ -156,7 +156,7 @@ class Trainer:
     key. Everything else is kept; the state's carry may be None."""
     rng, k_start = jax.random.split(state.rng)
     hl = state.hl.params if state.hl is not None else None
-    return state.replace(carry=self.rollout.start(hl, k_start), rng=rng)
+    return state.replace(carry=self.rollout.start(hl, k_start, stagger=True), rng=rng)
 
   def update(self, state: TrainState) -> tuple[TrainState, Metrics]:
     """One training step: a rollout of `blocks_per_rollout` blocks, then PPO at both levels."""
@@ -170,6 +170,10 @@ class Trainer:
     hl_state, hl_terms = state.hl, _zero_terms()
     if state.hl is not None and not cfg.freeze_hl:
       hl_state, hl_terms = self._update_hl(state.hl, blocks, carry, k_hl)
+      if cfg.hl_warmup_updates:
+        warm = state.update < cfg.hl_warmup_updates
+        hl_state, hl_terms = jax.tree.map(lambda old, new: jnp.where(warm, old, new),
+                                          (state.hl, _zero_terms()), (hl_state, hl_terms))
     new = TrainState(hl=hl_state, ll=ll_state, carry=carry, rng=rng, update=state.update + 1)
     return new, self._metrics(blocks, ll_terms, hl_terms)
 
