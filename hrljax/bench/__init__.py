@@ -8,4 +8,5 @@ full HRL training step (c) and Brax's PPO on the same env (d); prints the ratios
 Modules: `config` (flags), `timing` (compile, warm up, time), `floor` (the reference model),
 `rollouts` (the timed functions of floor, (a), (b)), `brax_peer` (the Brax adapter and the
 jax compatibility shim), `report` (ratios, JSON, markdown), `cli` (the entry point).
+`experiments/gpu_bench.sh` runs the full-size GPU benchmark (ball and ant, and a sweep).
 """

@@ -6,13 +6,17 @@ Two things make Brax 0.14.2's `ppo.train` run here, both kept inside the benchma
   replicating with `jax.device_put` of a stacked array onto a one-axis device mesh.
 - `BraxCorridor`: Brax's own AutoResetWrapper restores the episode's first state and would never
   draw a new layout, so Brax gets our env already batched (vmap over `CorridorEnv`) with our own
-  auto-reset `env.step`, and `train` runs with `wrap_env=False`: (c) and (d) step the same work.
+  auto-reset `env.step`, and `train` runs with `wrap_env=False`: (b), (c) and (d) step the same
+  env, rays and minimap included.
 
-Timing: `train` runs `epochs` jitted training epochs of `updates_per_epoch` PPO updates each
-(rollout of num_envs x unroll_length steps, then update_epochs x num_minibatches SGD steps) and
-calls `progress_fn` after each with Brax's own epoch time (`training/sps`, measured around the
-epoch call with `block_until_ready`, evaluation off). The first epoch includes compilation; the
-first two are warm-up and the rest are the timed repetitions.
+Timing (`run_brax_ppo`): one `train` call runs `WARMUP_EPOCHS + reps` jitted training epochs of
+`updates_per_epoch` PPO updates each (a rollout of num_envs x unroll_length steps, then
+update_epochs x num_minibatches SGD steps), evaluation off (`run_evals=False`, no initial eval),
+and calls `progress_fn` after each with Brax's own epoch time (`training/sps`: wall time around
+the epoch call, ended by `block_until_ready`). The first two epochs are the warm-up, the rest
+the timed repetitions. `compile_ahead` makes Brax's pmap of the epoch compile ahead of time on
+its first call, so its compile is timed alone and its memory analysed, and a later epoch can
+never recompile silently.
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ import contextlib
 import dataclasses
 import functools
 import time
-from typing import Any, Iterator, Sequence
+from typing import Any, Callable, Iterator, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -30,14 +34,18 @@ from brax.envs.base import Env as BraxEnv
 from brax.envs.base import State as BraxState
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from hrljax.bench.timing import MemoryStats, Timing, exclusive, memory_stats
 from hrljax.envs.corridor import CorridorEnv, Obs
 from hrljax.hrl.config import TrainConfig
 
 BRAX_PMAP_AXIS = "i"
 """The axis name of Brax PPO's pmaps (`brax.training.agents.ppo.train._PMAP_AXIS_NAME`)."""
 
+BRAX_EPOCH_FN = "training_epoch"
+"""The name of the function `ppo.train` pmaps into one jitted training epoch."""
+
 WARMUP_EPOCHS = 2
-"""Epochs run before the timed ones (the first compiles; the second may compile again)."""
+"""Epochs run before the timed ones, as `measure`'s two warm-up calls (the first compiles)."""
 
 
 def device_put_replicated(x: Any, devices: Sequence[jax.Device],
@@ -145,15 +153,82 @@ class _NoEvalEnv(BraxEnv):
     return "mjx"
 
 
+class AheadOfTime:
+  """A pmapped function compiled on its first call, the compile timed alone, and called
+  through its executable after: a change of argument types can then never recompile it
+  silently (it compiles once more and says so in `recompiled`). `before_first_run` is called
+  between the compile and the first run.
+
+  Attributes:
+    compile_s: seconds of lowering and compiling (both compiles if the types changed).
+    memory: the executable's memory analysis; None before the first call or where the backend
+      has none.
+    recompiled: whether the arguments' types changed after the first call.
+  """
+
+  def __init__(self, pmapped: Callable[..., Any],
+               before_first_run: Callable[[], Any] | None = None):
+    self._pmapped = pmapped
+    self._before_first_run = before_first_run
+    self._compiled = None
+    self.compile_s = 0.0
+    self.memory: MemoryStats | None = None
+    self.recompiled = False
+
+  def _compile(self, args: tuple) -> None:
+    t = time.perf_counter()
+    self._compiled = self._pmapped.lower(*args).compile()
+    self.compile_s += time.perf_counter() - t
+    self.memory = memory_stats(self._compiled)
+
+  def __call__(self, *args):
+    if self._compiled is None:
+      self._compile(args)
+      if self._before_first_run is not None:
+        self._before_first_run()
+    try:
+      return self._compiled(*args)
+    except (TypeError, ValueError):  # the arguments' types or shardings differ from the first
+      self._compile(args)
+      self.recompiled = True
+      return self._compiled(*args)
+
+
+@contextlib.contextmanager
+def compile_ahead(before_first_run: Callable[[], Any] | None = None,
+                  fn_name: str = BRAX_EPOCH_FN) -> Iterator[list[AheadOfTime]]:
+  """While open, `jax.pmap` of a function named `fn_name` returns an `AheadOfTime` of it (every
+  other pmap is left as it is); yields the list of those made, in order."""
+  real_pmap = jax.pmap
+  made: list[AheadOfTime] = []
+
+  def pmap(fun, *args, **kwargs):
+    pmapped = real_pmap(fun, *args, **kwargs)
+    if getattr(fun, "__name__", None) != fn_name:
+      return pmapped
+    made.append(AheadOfTime(pmapped, before_first_run))
+    return made[-1]
+
+  jax.pmap = pmap
+  try:
+    yield made
+  finally:
+    jax.pmap = real_pmap
+
+
 @dataclasses.dataclass(frozen=True)
 class BraxRun:
   """What one Brax training run measured.
 
   Attributes:
-    epoch_s: Brax's own seconds of every epoch, warm-up ones first.
+    epoch_s: Brax's own seconds of every epoch (`training/sps`), warm-up ones first; the first
+      includes the compile.
     wall_between_s: host wall-clock seconds between consecutive progress callbacks (epoch
       plus Brax's host work between epochs), from the first timed epoch on.
     env_steps_per_epoch: env steps of one epoch.
+    compile_s: seconds of lowering and compiling the training epoch, timed alone.
+    memory: the compiled training epoch's memory analysis (None where the backend has none).
+    recompiled: whether the epoch compiled a second time (its arguments' types changed).
     total_s: wall-clock seconds of the whole `train` call, setup and compilation included.
     policy_params: parameters of Brax's policy network.
     value_params: parameters of Brax's value network.
@@ -162,6 +237,9 @@ class BraxRun:
   epoch_s: tuple[float, ...]
   wall_between_s: tuple[float, ...]
   env_steps_per_epoch: int
+  compile_s: float
+  memory: MemoryStats | None
+  recompiled: bool
   total_s: float
   policy_params: int
   value_params: int
@@ -172,12 +250,14 @@ class BraxRun:
     return self.epoch_s[WARMUP_EPOCHS:]
 
   @property
-  def compile_s(self) -> float:
-    """First epoch minus the median timed one: compilation and first-call overhead."""
-    return self.epoch_s[0] - float(np.median(self.timed_s))
+  def timing(self) -> Timing:
+    """The run as a `Timing` of the timed epochs."""
+    return Timing(compile_s=self.compile_s, times_s=self.timed_s, memory=self.memory,
+                  recompiled=self.recompiled)
 
 
-def _n_params(tree: Any) -> int:
+def n_params(tree: Any) -> int:
+  """Number of scalars in the leaves of `tree`."""
   return int(sum(np.size(x) for x in jax.tree.leaves(tree)))
 
 
@@ -199,13 +279,27 @@ def brax_kwargs(cfg: TrainConfig) -> dict[str, Any]:
                                         value_hidden_layer_sizes=cfg.net.head_hidden))
 
 
-def run_brax_ppo(env: CorridorEnv, cfg: TrainConfig, timed_epochs: int,
-                 updates_per_epoch: int) -> BraxRun:
-  """Trains Brax's PPO on `env` for `WARMUP_EPOCHS + timed_epochs` epochs and times them."""
+def env_steps_per_update(kwargs: dict[str, Any]) -> int:
+  """Env steps of one Brax training step (one PPO update) under `ppo.train` arguments."""
+  return kwargs["batch_size"] * kwargs["num_minibatches"] * kwargs["unroll_length"]
+
+
+def run_brax_ppo(brax_env: BraxEnv, kwargs: dict[str, Any], timed_epochs: int,
+                 updates_per_epoch: int = 1, lock_path: str | None = None) -> BraxRun:
+  """Trains Brax's PPO on the batched `brax_env` for `WARMUP_EPOCHS + timed_epochs` epochs of
+  `updates_per_epoch` updates each, evaluation off, and times them.
+
+  Args:
+    brax_env: a batched env (`reset(keys (B, 2))`), used as it is (`wrap_env=False`).
+    kwargs: the other arguments of `ppo.train` (see `brax_kwargs`).
+    timed_epochs: epochs timed after the warm-up ones.
+    updates_per_epoch: PPO updates in one jitted epoch.
+    lock_path: if set, every epoch runs holding `exclusive(lock_path)` (taken after the
+      epoch's compile, released when `train` returns).
+  """
   from brax.training.agents.ppo import train as ppo
-  brax_env = BraxCorridor(env)
   epochs = WARMUP_EPOCHS + timed_epochs
-  steps_per_epoch = updates_per_epoch * cfg.steps_per_update
+  steps_per_epoch = updates_per_epoch * env_steps_per_update(kwargs)
   epoch_s, stamps = [], []
 
   def progress(step: int, metrics: dict[str, Any]) -> None:
@@ -213,14 +307,22 @@ def run_brax_ppo(env: CorridorEnv, cfg: TrainConfig, timed_epochs: int,
     epoch_s.append(steps_per_epoch / float(metrics["training/sps"]))
 
   t = time.perf_counter()
-  with device_put_replicated_shim():
+  with contextlib.ExitStack() as timed, device_put_replicated_shim(), compile_ahead(
+      lambda: timed.enter_context(exclusive(lock_path))) as epochs_made:
+    # num_evals = epochs + 1: Brax runs num_evals - 1 epochs of
+    # ceil(num_timesteps / ((num_evals - 1) * env steps per update)) updates each.
     _, params, _ = ppo.train(
         environment=brax_env, eval_env=_NoEvalEnv(brax_env), num_eval_envs=1,
         wrap_env=False, run_evals=False, max_devices_per_host=1,
         num_timesteps=epochs * steps_per_epoch, num_evals=epochs + 1, progress_fn=progress,
-        **brax_kwargs(cfg))
+        **kwargs)
   total_s = time.perf_counter() - t
+  if len(epochs_made) != 1 or len(epoch_s) != epochs:
+    raise RuntimeError(f"expected one {BRAX_EPOCH_FN} pmap and {epochs} epochs from Brax's "
+                       f"ppo.train, got {len(epochs_made)} and {len(epoch_s)}")
+  epoch = epochs_made[0]
   between = np.diff(stamps)[WARMUP_EPOCHS - 1:]
   return BraxRun(epoch_s=tuple(epoch_s), wall_between_s=tuple(float(x) for x in between),
-                 env_steps_per_epoch=steps_per_epoch, total_s=total_s,
-                 policy_params=_n_params(params[1]), value_params=_n_params(params[2]))
+                 env_steps_per_epoch=steps_per_epoch, compile_s=epoch.compile_s,
+                 memory=epoch.memory, recompiled=epoch.recompiled, total_s=total_s,
+                 policy_params=n_params(params[1]), value_params=n_params(params[2]))

@@ -13,20 +13,25 @@ import importlib.metadata
 import os
 import sys
 import time
+import traceback
 
 import jax
+import jax.numpy as jnp
+import numpy as np
 import tyro
 
 from hrljax.bench import report
-from hrljax.bench.brax_peer import flat_obs, run_brax_ppo
-from hrljax.bench.config import PART_LABELS, BenchConfig
+from hrljax.bench.brax_peer import BraxCorridor, brax_kwargs, n_params, run_brax_ppo
+from hrljax.bench.config import PART_LABELS, TARGET_MIN_ENVS, BenchConfig
 from hrljax.bench.floor import FloorEnv
 from hrljax.bench.report import Meta, Result
 from hrljax.bench.rollouts import (Physics, env_step_rollout, first_carry, floor_rollout,
                                    walls_physics_rollout)
-from hrljax.bench.timing import Timing, measure
-from hrljax.envs import make_config, make_env
+from hrljax.bench.timing import measure
+from hrljax.envs import CorridorEnv, make_config, make_env
+from hrljax.hrl.agent import LowLevel
 from hrljax.hrl.config import TrainConfig
+from hrljax.hrl.train import make_train
 
 _PACKAGES = ("jax", "jaxlib", "jax-cuda12-plugin", "jax-cuda13-plugin", "mujoco", "mujoco-mjx",
              "brax", "flax", "optax")
@@ -73,13 +78,13 @@ class Bench:
   def _rollout(self, part: str, num_envs: int, fn, state) -> Result:
     timing, _ = measure(fn, first_carry(state, self.cfg.seed), self.cfg.reps,
                         profile_dir=self._profile_dir(part, num_envs) if part == "b" else None,
-                        label=part)
+                        label=part, lock_path=self.cfg.timing_lock)
     return Result(part, num_envs, num_envs * self.cfg.steps, self.substeps, timing)
 
   def _part_floor(self, num_envs: int) -> Result:
     floor = FloorEnv(self.env_cfg, self.env.walker)
-    d0 = floor.start()
-    state = jax.tree.map(lambda x: jax.numpy.broadcast_to(x, (num_envs,) + x.shape), d0)
+    batch = lambda d: jax.tree.map(lambda x: jnp.broadcast_to(x, (num_envs,) + x.shape), d)
+    state = jax.jit(lambda: batch(floor.start()))()
     return self._rollout("floor", num_envs, floor_rollout(floor, num_envs, self.cfg.steps), state)
 
   def _part_a(self, num_envs: int) -> Result:
@@ -93,37 +98,51 @@ class Bench:
 
   def _part_c(self, num_envs: int) -> Result:
     tcfg = train_config(self.cfg, num_envs)
-    try:
-      from hrljax.hrl.train import make_train
-    except ImportError as e:
-      return Result("c", num_envs, tcfg.steps_per_update, self.substeps,
-                    skipped=f"hrljax.hrl.train is not importable yet ({e})")
     trainer = make_train(tcfg)
-    state = trainer.init(jax.random.PRNGKey(self.cfg.seed))
+    t = time.perf_counter()
+    state = jax.block_until_ready(jax.jit(trainer.init)(jax.random.PRNGKey(self.cfg.seed)))
+    init_s = time.perf_counter() - t
     timing, _ = measure(trainer.update, state, self.cfg.reps,
-                        profile_dir=self._profile_dir("c", num_envs), label="hrl_update")
+                        profile_dir=self._profile_dir("c", num_envs), label="hrl_update",
+                        lock_path=self.cfg.timing_lock)
     return Result("c", num_envs, tcfg.steps_per_update, self.substeps, timing,
-                  note=f"one call = one update: {num_envs} envs x {tcfg.unroll_length} steps, "
-                       "then the HL and LL PPO updates")
+                  note=f"one call = one update: {num_envs} envs x {tcfg.unroll_length} steps "
+                       f"({tcfg.blocks_per_rollout} HL blocks of k={tcfg.k}), then the HL and LL "
+                       f"PPO updates; jitted Trainer.init beforehand (compile and run) "
+                       f"{init_s:.3g} s, not counted")
 
   def _part_d(self, num_envs: int) -> Result:
     tcfg = train_config(self.cfg, num_envs)
-    run = run_brax_ppo(self.env, tcfg, self.cfg.reps, self.cfg.brax_updates_per_epoch)
-    timing = Timing(compile_s=run.compile_s, times_s=run.timed_s, memory=None)
-    wall = sorted(run.wall_between_s)[len(run.wall_between_s) // 2]
-    obs_size = int(flat_obs(jax.eval_shape(self.env.reset, jax.random.PRNGKey(0)).obs).shape[0])
+    brax_env = BraxCorridor(self.env)
+    run = run_brax_ppo(brax_env, brax_kwargs(tcfg), self.cfg.reps,
+                       self.cfg.brax_updates_per_epoch, lock_path=self.cfg.timing_lock)
+    wall = float(np.median(run.wall_between_s))
+    ours = ll_size_note(tcfg, self.env)
     net = tcfg.net
-    note = (f"one call = one Brax training epoch of {self.cfg.brax_updates_per_epoch} update(s) of "
-            f"{num_envs} envs x {tcfg.unroll_length} steps, timed by Brax (training/sps, "
-            f"evaluation off); median host wall time between progress callbacks {wall:.3g} s; "
-            f"compile s = first epoch minus the median; memory not available (compiled inside "
-            f"brax); whole train() call {run.total_s:.3g} s. Networks: Brax flat MLPs on the "
-            f"{obs_size}-d concat(rays, proprio, pos, heading), policy {net.head_hidden} "
-            f"({run.policy_params:,} params), value {net.head_hidden} ({run.value_params:,} "
-            f"params); our LL: ray stream {net.ray_hidden} + body stream {net.body_hidden} "
-            f"joined into head {net.head_hidden}; our HL adds a minimap CNN "
-            f"{net.conv_features} + MLP {net.hl_hidden}")
-    return Result("d", num_envs, run.env_steps_per_epoch, self.substeps, timing, note=note)
+    note = (f"one call = one Brax training epoch of {self.cfg.brax_updates_per_epoch} update(s) "
+            f"of {num_envs} envs x {tcfg.unroll_length} steps; median host wall time between "
+            f"progress callbacks {wall:.3g} s; whole train() call {run.total_s:.3g} s"
+            + ("; the epoch compiled twice (argument types changed)" if run.recompiled else "")
+            + f". Networks: Brax flat MLPs on the {brax_env.observation_size}-d concat(rays, "
+            f"proprio, pos, heading), policy {net.head_hidden} ({run.policy_params:,} params), "
+            f"value {net.head_hidden} ({run.value_params:,}); our LL: ray stream "
+            f"{net.ray_hidden} + body stream {net.body_hidden} joined into head "
+            f"{net.head_hidden}, {ours}; our HL adds a "
+            f"minimap CNN {net.conv_features} + MLP {net.hl_hidden}")
+    return Result("d", num_envs, run.env_steps_per_epoch, self.substeps, run.timing, note=note)
+
+
+def ll_size_note(cfg: TrainConfig, env: CorridorEnv) -> str:
+  """'policy N params, value M' of our LL's networks (shapes only, nothing is computed)."""
+  low = LowLevel(cfg, env.action_size)
+  key = jax.random.PRNGKey(0)
+  try:
+    obs = jax.eval_shape(env.reset, key).obs
+    inp = jax.eval_shape(lambda o: low.input(o, jnp.zeros((), jnp.int32)), obs)
+    nets = jax.eval_shape(low.init, key, inp).nets
+  except (AttributeError, TypeError) as e:  # the agent's API moved: the figure is only a note
+    return f"parameter counts unavailable ({type(e).__name__}: {e})"
+  return f"policy {n_params(nets.policy):,} params, value {n_params(nets.value):,}"
 
 
 def _versions() -> dict[str, str]:
@@ -144,17 +163,49 @@ def make_meta(cfg: BenchConfig, date: str) -> Meta:
                            unroll_length=tcfg.unroll_length, hl=dataclasses.asdict(tcfg.hl),
                            ll=dataclasses.asdict(tcfg.ll), net=dataclasses.asdict(tcfg.net)),
                 env=dataclasses.asdict(tcfg.env), n_substeps=tcfg.env.n_substeps)
-  notes = ("every figure is env steps per second (one env step = one control step of "
-           f"{tcfg.env.control_dt} s = {tcfg.env.n_substeps} physics steps) at the median of the "
-           "timed calls; compilation and two warm-up calls are excluded",
-           "floor, (a), (b): jitted vmap over envs + lax.scan of `steps` env steps with uniform "
-           "random actions; (a) is CorridorEnv.physics_step, (b) is CorridorEnv.step (rays, "
-           "minimap, rewards, auto-reset)",
-           "memory: XLA memory analysis of the compiled call (arguments + outputs - aliased + "
-           "temporaries)")
   return Meta(date=date, backend=jax.default_backend(), device_kind=jax.devices()[0].device_kind,
               device_count=jax.device_count(), versions=_versions(), body=cfg.body,
-              config=config, notes=notes)
+              config=config, notes=_notes(cfg, tcfg))
+
+
+def _notes(cfg: BenchConfig, tcfg: TrainConfig) -> tuple[str, ...]:
+  """What is timed and how, for the markdown's notes."""
+  notes = (
+      "every figure is env steps per second (one env step = one control step of "
+      f"{tcfg.env.control_dt} s = {tcfg.env.n_substeps} physics steps) at the median of the timed "
+      "calls; compilation and two warm-up calls are excluded",
+      "floor, (a), (b): jitted vmap over envs + lax.scan of `steps` env steps with uniform random "
+      "actions; floor is the walker alone on a plane, (a) CorridorEnv.physics_step (walls, "
+      "contacts, substeps), (b) CorridorEnv.step (the same physics plus rays, minimap, rewards, "
+      "auto-reset)",
+      "(c): make_train(TrainConfig(...)).update jitted, the state donated; one call = one update "
+      "= steps_per_update env steps: the hierarchical rollout, then the LL and the HL PPO updates",
+      "(d): Brax's ppo.train (brax.training.agents.ppo.train) on our env batched with our own "
+      "auto-reset (wrap_env=False: every new episode draws a new layout), with our LL's num_envs, "
+      "unroll_length, num_minibatches, update epochs, head widths and PPO constants; one train() "
+      f"call runs 2 warm-up + {cfg.reps} timed jitted training epochs with evaluation off "
+      "(run_evals=False: no eval steps anywhere); each epoch is timed by Brax itself "
+      "(training/sps reported to progress_fn: wall time around the epoch call, ended by "
+      "block_until_ready; Brax's host work between epochs is outside it, see the wall time "
+      "between callbacks in the row's note); Brax's pmap of the epoch is compiled ahead of time "
+      "on its first call, so its compile is timed alone and its memory analysed; "
+      "jax.device_put_replicated (gone since jax 0.10) is shimmed with a jax.device_put onto a "
+      "one-axis mesh during the call",
+      "compile s: lowering and compiling the timed function alone (setup compiles such as the "
+      "resets, Trainer.init and Brax's reset are not counted); memory: XLA memory analysis of "
+      "that compiled call (arguments + outputs - aliased + temporaries)",
+      f"targets apply on one GPU at >= {TARGET_MIN_ENVS} envs; elsewhere they are information",
+      f"host load average over the minute before the start: {os.getloadavg()[0]:.1f} on "
+      f"{os.cpu_count()} CPUs (above 1 per CPU, other processes competed for the CPUs)")
+  if cfg.timing_lock:
+    notes += (f"the timed calls held the lock {cfg.timing_lock}, shared with other benchmark "
+              "processes on this device: none timed at the same time, but they may have "
+              "compiled (host CPU) or set up meanwhile",)
+  cache = getattr(jax.config, "jax_compilation_cache_dir", None)
+  if cache:
+    notes += (f"jax's persistent compilation cache was on ({cache}): a compile time may be the "
+              "time to load a cached executable",)
+  return notes
 
 
 def _summary(r: Result) -> str:
@@ -166,7 +217,8 @@ def _summary(r: Result) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-  """Parses flags, measures, writes results; returns the exit status (2 on bad input)."""
+  """Parses flags, measures, writes results; returns the exit status (2 on bad input, 1 if a
+  part failed)."""
   cfg = tyro.cli(BenchConfig, args=argv, description=(
       "Throughput of the walls-corridor physics, env step, HRL training step and Brax's PPO."))
   cfg = cfg.resolved(jax.default_backend())
@@ -189,9 +241,20 @@ def main(argv: list[str] | None = None) -> int:
   for n in cfg.num_envs:
     for part in cfg.ordered_parts:
       log(f"{PART_LABELS[part]}, {n} envs: compiling, warming up, timing")
-      results.append(bench.run(part, n))
+      results.append(_run_part(bench, part, n))
       log(f"  {_summary(results[-1])}")
       paths = report.write(prefix, meta, results)
   print(report.markdown(meta, results), end="")
   print(f"wrote {paths[0]} and {paths[1]}")
-  return 0
+  return 1 if any(r.skipped for r in results) else 0
+
+
+def _run_part(bench: Bench, part: str, num_envs: int) -> Result:
+  """`bench.run`, except that a part which raises (out of memory at a large size, say) comes
+  back as a skipped result, its traceback on stderr, so that the other parts still run."""
+  try:
+    return bench.run(part, num_envs)
+  except Exception as e:  # noqa: BLE001: any failure of one part must not lose the others
+    traceback.print_exc()
+    first = (str(e).strip().splitlines() or [""])[0][:200]
+    return Result(part, num_envs, 0, bench.substeps, skipped=f"failed: {type(e).__name__}: {first}")

@@ -47,7 +47,7 @@ TARGETS = (Target("b", "a", 0.9), Target("c", "a", 0.6), Target("c", "d", 1.0),
 TARGET_MIN_ENVS = 4096
 """Targets apply on a GPU at this many envs or more; elsewhere they are printed for information."""
 
-_CPU_DEFAULTS = dict(num_envs=(64,), arena="short", steps=10, reps=3)
+_CPU_DEFAULTS = dict(num_envs=(64,), arena="short", steps=10, reps=5)
 _GPU_DEFAULTS = dict(num_envs=(1024, 4096), arena="full", steps=100, reps=5)
 
 
@@ -61,15 +61,17 @@ class BenchConfig:
     parts: which parts to measure (see `PARTS`); they always run in the order of `PARTS`.
     arena: the corridor preset. Default: 'short' on CPU, 'full' on GPU.
     steps: env steps per timed call of `floor`, (a) and (b). Default: 10 on CPU, 100 on GPU.
-    reps: timed calls (after two warm-up calls); the median is reported. Default: 3 on CPU,
-      5 on GPU.
+    reps: timed calls (after two warm-up calls); the median is reported. Default: 5.
     brax_updates_per_epoch: PPO updates (one rollout of num_envs x unroll_length steps each)
       in one jitted Brax training epoch; one epoch is one timed repetition of (d).
     seed: seeds env keys, actions and parameters.
     out: path prefix of the JSON and markdown results (`.json`, `.md` are appended).
       Default: results/bench-<body>-<device kind>-<date>.
     profile: if set, a jax.profiler trace of (b) and (c) is written under this folder, after
-      (and apart from) the timed calls.
+      (and apart from) the timed calls: two more calls, in <profile>/<part>-<num envs>/.
+    timing_lock: if set, a file whose exclusive flock every part holds around its warm-up and
+      timed calls (compiles stay outside): several benchmark processes sharing one device then
+      time one at a time while the others compile (`experiments/gpu_bench.sh` runs so).
   """
 
   body: str = "ball"
@@ -82,6 +84,7 @@ class BenchConfig:
   seed: int = 0
   out: str | None = None
   profile: str | None = None
+  timing_lock: str | None = None
 
   def resolved(self, backend: str) -> BenchConfig:
     """This config with every None field set to the default of `backend` ('cpu', 'gpu', ...)."""

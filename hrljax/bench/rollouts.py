@@ -11,6 +11,7 @@ from flax import struct
 from mujoco import mjx
 
 from hrljax.bench.floor import FloorEnv
+from hrljax.bench.timing import named
 from hrljax.envs.corridor import CorridorEnv
 
 
@@ -45,8 +46,9 @@ def random_rollout(step: Callable[[Any, jax.Array], Any], num_envs: int, action_
   """`n_steps` calls of the batched `step(state, action)` with actions uniform in [-1, 1]."""
 
   def body(c: Rollout, _) -> tuple[Rollout, None]:
-    key, k = jax.random.split(c.key)
-    action = jax.random.uniform(k, (num_envs, action_size), minval=-1.0, maxval=1.0)
+    with jax.named_scope("random_actions"):
+      key, k = jax.random.split(c.key)
+      action = jax.random.uniform(k, (num_envs, action_size), minval=-1.0, maxval=1.0)
     return Rollout(state=step(c.state, action), key=key), None
 
   carry, _ = jax.lax.scan(body, carry, length=n_steps)
@@ -59,19 +61,20 @@ def _walls_physics(env: CorridorEnv, p: Physics, action: jax.Array) -> Physics:
 
 def walls_physics_rollout(env: CorridorEnv, num_envs: int, n_steps: int) -> Callable:
   """(a): `env.physics_step` alone (walls, contacts, substeps; no rays, minimap, rewards)."""
-  step = jax.vmap(functools.partial(_walls_physics, env))
+  step = jax.vmap(named("walls_physics", functools.partial(_walls_physics, env)))
   return functools.partial(random_rollout, step, num_envs, env.action_size, n_steps)
 
 
 def env_step_rollout(env: CorridorEnv, num_envs: int, n_steps: int) -> Callable:
   """(b): the full `env.step` (physics, rays, minimap, rewards, auto-reset)."""
-  return functools.partial(random_rollout, jax.vmap(env.step), num_envs, env.action_size, n_steps)
+  return functools.partial(random_rollout, jax.vmap(named("env_step", env.step)), num_envs,
+                           env.action_size, n_steps)
 
 
 def floor_rollout(floor: FloorEnv, num_envs: int, n_steps: int) -> Callable:
   """The reference: `floor.physics_step`."""
-  return functools.partial(random_rollout, jax.vmap(floor.physics_step), num_envs,
-                           floor.action_size, n_steps)
+  return functools.partial(random_rollout, jax.vmap(named("floor_physics", floor.physics_step)),
+                           num_envs, floor.action_size, n_steps)
 
 
 def first_carry(state: Any, seed: int) -> Rollout:

@@ -1,18 +1,21 @@
 """Compiling and timing one jitted function whose output carry feeds its next call.
 
-The method: strip weak types from the first carry, compile ahead of time (the compile time is
-measured alone and the compiled executable gives its memory analysis), call it twice to warm up,
-then time `reps` calls, each ended by `block_until_ready`; the median is reported. Calls go to
-the compiled executable itself, so a carry whose types drift can never silently recompile inside
-the timed calls: it would raise, and `measure` compiles once more during the warm-up instead.
+The method: copy the first carry into buffers of its own with weak types stripped, compile
+ahead of time (the compile time is measured alone and the compiled executable gives its memory
+analysis), call it twice to warm up, then time `reps` calls, each ended by `block_until_ready`;
+the median is reported. Calls go to the compiled executable itself, so a carry whose types
+drift can never silently recompile inside the timed calls: it would raise, and `measure`
+compiles once more during the warm-up instead.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import fcntl
 import time
 import warnings
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 import jax
 import jax.numpy as jnp
@@ -65,9 +68,17 @@ class Timing:
     return float(np.median(self.times_s))
 
 
-def strip_weak_type(tree: Any) -> Any:
-  """`tree` with every leaf a strongly typed array of the same dtype (as Brax does)."""
-  return jax.tree.map(lambda x: jnp.asarray(x).astype(jnp.asarray(x).dtype), tree)
+def own_buffers(tree: Any) -> Any:
+  """`tree` with every leaf copied into a buffer of its own, strongly typed, same dtype.
+
+  Donation needs the copy: a pytree built by `init` may hold one buffer in several leaves (XLA
+  refuses to donate a buffer twice); the strong types keep the output carry's types equal to
+  the input's (as Brax strips them).
+  """
+  def own(x):
+    x = jnp.asarray(x)
+    return jnp.array(x, copy=True).astype(x.dtype)
+  return jax.tree.map(own, tree)
 
 
 def memory_stats(compiled: jax.stages.Compiled) -> MemoryStats | None:
@@ -89,8 +100,35 @@ def _compile(jitted, carry) -> tuple[jax.stages.Compiled, float]:
   return compiled, time.perf_counter() - t
 
 
+def named(name: str, fn: Callable[..., Any]) -> Callable[..., Any]:
+  """`fn` with its ops under `jax.named_scope(name)`: they carry the name in a profile."""
+
+  def call(*args):
+    with jax.named_scope(name):
+      return fn(*args)
+
+  return call
+
+
+@contextlib.contextmanager
+def exclusive(lock_path: str | None) -> Iterator[None]:
+  """Holds an exclusive `flock` on `lock_path` for the block (nothing if None): benchmark
+  processes sharing one device take it around their timed calls, so they time one at a time
+  while the others compile."""
+  if lock_path is None:
+    yield
+    return
+  with open(lock_path, "a") as f:
+    fcntl.flock(f, fcntl.LOCK_EX)
+    try:
+      yield
+    finally:
+      fcntl.flock(f, fcntl.LOCK_UN)
+
+
 def measure(fn: Callable[[Any], tuple[Any, Any]], carry: Any, reps: int,
-            profile_dir: str | None = None, label: str = "call") -> tuple[Timing, Any]:
+            profile_dir: str | None = None, label: str = "call",
+            lock_path: str | None = None) -> tuple[Timing, Any]:
   """Compiles `fn`, warms it up twice, then times `reps` chained calls.
 
   Args:
@@ -99,36 +137,41 @@ def measure(fn: Callable[[Any], tuple[Any, Any]], carry: Any, reps: int,
     reps: timed calls.
     profile_dir: if set, two more calls after the timed ones run inside a
       `jax.profiler.trace` written there.
-    label: the name of a call in the profile.
+    label: the name of a call in the profile and of the named scope around `fn`.
+    lock_path: if set, the warm-up, timed and profiled calls run holding `exclusive(lock_path)`.
 
   Returns:
     The timing and the last carry.
   """
-  jitted = jax.jit(fn, donate_argnums=0)
-  carry = strip_weak_type(carry)
+  jitted = jax.jit(named(label, fn), donate_argnums=0)
+  carry = own_buffers(carry)
   compiled, compile_s = _compile(jitted, carry)
   memory, recompiled = memory_stats(compiled), False
-  with warnings.catch_warnings():
+  with exclusive(lock_path), warnings.catch_warnings():
     warnings.filterwarnings("ignore", message="Some donated buffers were not usable")
     for _ in range(2):
       try:
-        carry, aux = compiled(carry)
-      except TypeError:  # the output carry's types differ from the first carry's
+        carry = _call(compiled, carry)
+      except (TypeError, ValueError):  # the output carry's types or shardings differ
         compiled, extra_s = _compile(jitted, carry)
         compile_s, recompiled = compile_s + extra_s, True
-        carry, aux = compiled(carry)
-      jax.block_until_ready((carry, aux))
+        carry = _call(compiled, carry)
     times = []
     for _ in range(reps):
       t = time.perf_counter()
-      carry, aux = compiled(carry)
-      jax.block_until_ready((carry, aux))
+      carry = _call(compiled, carry)
       times.append(time.perf_counter() - t)
     if profile_dir is not None:
       with jax.profiler.trace(profile_dir):
         for i in range(2):
           with jax.profiler.StepTraceAnnotation(label, step_num=i):
-            carry, aux = compiled(carry)
-            jax.block_until_ready((carry, aux))
+            carry = _call(compiled, carry)
   return Timing(compile_s=compile_s, times_s=tuple(times), memory=memory,
                 recompiled=recompiled), carry
+
+
+def _call(compiled: jax.stages.Compiled, carry: Any) -> Any:
+  """One call, waited for; returns the next carry."""
+  carry, aux = compiled(carry)
+  jax.block_until_ready((carry, aux))
+  return carry

@@ -1,15 +1,21 @@
-"""The command line's handling of bad input, the floor reference model and `measure`'s chaining
-(none of these compile an env)."""
+"""The command line (bad input, a failing part, one real part end to end), the floor reference
+model, and `measure`: chaining, donation, profiles and named scopes."""
 
+import fcntl
+import glob
+import json
+import types
+
+import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
 
-from hrljax.bench.cli import main
+from hrljax.bench.cli import _run_part, main
 from hrljax.bench.config import BenchConfig
 from hrljax.bench.floor import build_floor
-from hrljax.bench.timing import measure
+from hrljax.bench.timing import exclusive, measure, named
 from hrljax.envs import make_config
 from hrljax.envs.model import build_model
 from hrljax.envs.walkers import get_walker
@@ -63,3 +69,64 @@ def test_measure_chains_calls_and_recompiles_a_drifting_carry():
   assert timing.recompiled and len(timing.times_s) == 4
   timing, carry = measure(lambda c: (c + 1, c.sum()), jnp.zeros(3), reps=2)
   assert not timing.recompiled and float(carry[0]) == 4.0
+
+
+def test_measure_donates_a_carry_that_shares_buffers():
+  # One buffer in two leaves (as `init` may build): XLA refuses to donate it twice unless
+  # `measure` gives every leaf a buffer of its own first.
+  x = jnp.zeros(3)
+  timing, carry = measure(lambda c: ({"a": c["a"] + 1, "b": c["b"] + 2}, ()), {"a": x, "b": x},
+                          reps=1)
+  np.testing.assert_array_equal(carry["a"], np.full(3, 3.0))
+  np.testing.assert_array_equal(carry["b"], np.full(3, 6.0))
+  assert not x.is_deleted()  # the caller's array was copied, not donated
+
+
+def test_measure_writes_a_profile_with_named_scopes(tmp_path):
+  timing, _ = measure(lambda c: (jnp.sin(c), ()), jnp.zeros(3), reps=1,
+                      profile_dir=str(tmp_path), label="toy_call")
+  assert len(timing.times_s) == 1
+  assert glob.glob(str(tmp_path / "plugins" / "profile" / "*" / "*.xplane.pb"))
+  text = jax.jit(named("walls_physics", jnp.sin)).lower(jnp.zeros(3)).as_text(debug_info=True)
+  assert "walls_physics" in text
+
+
+def test_a_failing_part_is_a_skipped_result():
+  def run(part, num_envs):
+    raise RuntimeError("RESOURCE_EXHAUSTED: out of memory\nmore detail")
+
+  r = _run_part(types.SimpleNamespace(run=run, substeps=5), "c", 16384)
+  assert (r.part, r.num_envs, r.timing) == ("c", 16384, None)
+  assert r.skipped == "failed: RuntimeError: RESOURCE_EXHAUSTED: out of memory"
+
+
+def test_floor_part_end_to_end(tmp_path, capsys):
+  out = str(tmp_path / "bench")
+  assert main(["--parts", "floor", "--num-envs", "2", "--steps", "2", "--reps", "2",
+               "--out", out]) == 0
+  data = json.load(open(out + ".json"))
+  (r,) = data["results"]
+  assert (r["part"], r["num_envs"], r["env_steps_per_call"], r["n_substeps"]) == ("floor", 2, 4, 5)
+  assert len(r["times_s"]) == 2 and r["env_steps_per_s"] > 0 and r["compile_s"] > 0
+  assert r["physics_steps_per_s"] == pytest.approx(5 * r["env_steps_per_s"])
+  assert r["memory_bytes"]["total"] > 0 and data["ratios"] == []
+  assert "| 2 | bare walker, flat floor (physics) |" in capsys.readouterr().out
+
+
+def _locked_elsewhere(path) -> bool:
+  with open(path, "a") as f:
+    try:
+      fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+      return True
+    fcntl.flock(f, fcntl.LOCK_UN)
+    return False
+
+
+def test_exclusive_holds_the_lock_for_the_block(tmp_path):
+  path = str(tmp_path / "timing.lock")
+  with exclusive(path):
+    assert _locked_elsewhere(path)
+  assert not _locked_elsewhere(path)
+  with exclusive(None):  # no lock asked for
+    pass
