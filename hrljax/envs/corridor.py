@@ -166,7 +166,7 @@ class CorridorEnv:
     """
     cfg = self.cfg
     x_before = state.data.xpos[self._torso, 0]
-    d = self.physics_step(state.data, action, state.info.layout)
+    d = self._sync_kinematics(self.physics_step(state.data, action, state.info.layout))
     x_after = d.xpos[self._torso, 0]
     reward = cfg.forward_reward_weight * (x_after - x_before) / cfg.control_dt
     unstable = ~(jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel)))
@@ -188,6 +188,22 @@ class CorridorEnv:
                      mocap_pos=self._place_proxy(data.mocap_pos, data.xpos[self._torso, 0],
                                                  layout))
     return jax.lax.fori_loop(0, self.cfg.n_substeps, lambda _, d: mjx.step(self.mjx_model, d), d)
+
+  def _sync_kinematics(self, d: mjx.Data) -> mjx.Data:
+    """Recomputes the positions, COM velocities and position/velocity sensors of `d`'s own qpos
+    and qvel.
+
+    `mjx.step` (like `mj_step`) leaves them at the state before its last integration, one
+    timestep behind qpos; rays, minimap, pose, reward and termination read them, so they must
+    describe the state returned. Contacts, constraint forces and the accelerometer stay those
+    of the last substep; the dynamics are unchanged, as the next `mjx.step` recomputes all of it.
+    """
+    m = self.mjx_model
+    d = mjx.kinematics(m, d)
+    d = mjx.com_pos(m, d)
+    d = mjx.sensor_pos(m, d)
+    d = mjx.com_vel(m, d)
+    return mjx.sensor_vel(m, d)
 
   def reset_done(self, state: State) -> State:
     """Where `state.done`, swaps in a fresh episode's data, observation and layout."""
