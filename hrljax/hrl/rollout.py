@@ -176,14 +176,17 @@ class Rollout:
     """Resets `num_envs` envs (default: the training batch) and takes the first decision.
 
     With `stagger`, each env's first episode starts at a random step count in
-    [0, time_limit), so that the batch's episodes do not all end (and restart) together.
+    [0, time_limit), so that the batch's episodes do not all end (and restart) together; these
+    shortened episodes carry a NaN episode return, which keeps them out of the episode
+    statistics (the rewards they earn are unaffected).
     """
     k_env, k_hl, k_stagger, rng = jax.random.split(key, 4)
     n = num_envs or self.cfg.num_envs
     states = jax.vmap(self.env.reset)(jax.random.split(k_env, n))
     if stagger:
       offset = jax.random.randint(k_stagger, (n,), 0, self.cfg.env.time_limit)
-      states = states.replace(info=states.info.replace(step=offset.astype(jnp.int32)))
+      states = states.replace(info=states.info.replace(
+          step=offset.astype(jnp.int32), episode_return=jnp.full((n,), jnp.nan)))
     return Carry(env=states, decision=self.decide(hl, states, k_hl), rng=rng)
 
   def run(self, hl: LevelParams | None, ll: LevelParams, carry: Carry, n_blocks: int,

@@ -210,11 +210,12 @@ class Trainer:
     s = blocks.ll
     valid = s.valid.astype(jnp.float32)
     n_valid = jnp.maximum(jnp.sum(valid), 1.0)
-    ends = (s.terminated | s.truncated).astype(jnp.float32)
+    ends = ((s.terminated | s.truncated) & jnp.isfinite(s.episode_return)).astype(jnp.float32)
     hl_r, _, _ = targets.hl_rewards(blocks)
     return Metrics(ll=ll_terms, hl=hl_terms, task_reward=jnp.sum(s.task_reward) / n_valid,
                    guide_reward=jnp.sum(s.guide_reward) / n_valid, hl_reward=jnp.mean(hl_r),
-                   episodes=jnp.sum(ends), return_sum=jnp.sum(ends * s.episode_return),
+                   episodes=jnp.sum(ends),
+                   return_sum=jnp.sum(jnp.where(ends > 0, s.episode_return, 0.0)),
                    success_sum=jnp.sum(ends * s.success))
 
   def evaluate(self, state: TrainState, key: jax.Array) -> EvalMetrics:

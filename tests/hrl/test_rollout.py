@@ -20,7 +20,9 @@ def rollouts(hl_frozen, state0, rollout):
   from their time limit."""
   env = state0.carry.env
   late = jnp.full_like(env.info.step, hl_frozen.trainer.cfg.env.time_limit - STEPS_LEFT)
-  carry = state0.carry.replace(env=env.replace(info=env.info.replace(step=late)))
+  counted = jnp.zeros_like(env.info.episode_return)  # not a staggered (uncounted) episode
+  carry = state0.carry.replace(env=env.replace(info=env.info.replace(step=late,
+                                                                    episode_return=counted)))
   between, first = rollout(state0, carry)
   after, second = rollout(state0, between)
   return jax.device_get((first, between, second, after))
@@ -106,3 +108,11 @@ def test_guiding_reward_recomputed_from_positions(hl_frozen, rollouts):
   np.testing.assert_allclose(np.where(s.valid, s.guide_reward, 0.0),
                              np.where(s.valid, expected, 0.0), rtol=1e-4, atol=1e-6)
   assert np.count_nonzero(s.guide_reward[s.valid]) > 0.9 * np.count_nonzero(s.valid)
+
+
+def test_staggered_first_episodes_are_left_out_of_episode_statistics(state0):
+  """Training starts each env's first episode at a random step count (so the batch's episodes
+  do not end together); those shortened episodes carry a NaN return and are not counted."""
+  info = jax.device_get(state0.carry.env.info)
+  assert len(np.unique(info.step)) > len(info.step) // 2
+  assert np.all(np.isnan(info.episode_return))
