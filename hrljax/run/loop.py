@@ -13,6 +13,8 @@ Run directory:
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import json
 import os
 import time
@@ -85,6 +87,31 @@ def prepare_run_dir(run_dir: str, cfg: TrainConfig, source: dict | None = None) 
   return False
 
 
+@dataclasses.dataclass(frozen=True)
+class Compiled:
+  """A config's trainer and its jitted functions."""
+
+  trainer: Trainer
+  init: Any
+  restart: Any
+  update: Any
+  evaluate: Any
+
+
+@functools.lru_cache(maxsize=4)
+def _compiled(cfg: TrainConfig) -> Compiled:
+  trainer = make_train(cfg)
+  return Compiled(trainer=trainer, init=jax.jit(trainer.init), restart=jax.jit(trainer.restart),
+                  update=jax.jit(trainer.update, donate_argnums=0),
+                  evaluate=jax.jit(trainer.evaluate_params))
+
+
+def compiled(cfg: TrainConfig) -> Compiled:
+  """The trainer and jitted functions of `cfg`, shared by every run in this process whose
+  config differs at most in `total_steps` (which the traced functions never read)."""
+  return _compiled(dataclasses.replace(cfg, total_steps=1))
+
+
 def _checkpoint_of(state: TrainState) -> checkpoint.Checkpoint:
   return checkpoint.Checkpoint(hl=state.hl, ll=state.ll, rng=state.rng, update=state.update)
 
@@ -133,19 +160,16 @@ def train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None = None,
     The run's summary (also written to `summary.json`).
   """
   resumed = prepare_run_dir(run_dir, cfg, source)
-  trainer = make_train(cfg)
+  fns = compiled(cfg)
+  trainer, restart, update, evaluate = fns.trainer, fns.restart, fns.update, fns.evaluate
   ckpt_dir = os.path.join(run_dir, CHECKPOINT_DIR)
-  init = jax.jit(lambda key: trainer.init(key, hl, ll))
-  restart = jax.jit(trainer.restart)
-  state = init(jax.random.PRNGKey(cfg.seed))
+  state = fns.init(jax.random.PRNGKey(cfg.seed), hl, ll)
   if resumed and checkpoint.latest_update(ckpt_dir) is not None:
     saved = checkpoint.restore(ckpt_dir, _checkpoint_of(state))
     state = restart(TrainState(hl=saved.hl, ll=saved.ll, carry=state.carry, rng=saved.rng,
                                update=saved.update))
     log(f"resuming {run_dir} at update {int(saved.update)}")
   start = int(state.update)
-  update = jax.jit(trainer.update, donate_argnums=0)
-  evaluate = jax.jit(trainer.evaluate_params)
   eval_key = jax.random.PRNGKey(cfg.seed + 1_000_003)
   per_update = cfg.steps_per_update
   log(f"run {run_dir}: {cfg.agent} on {cfg.body}, {cfg.num_envs} envs, "

@@ -109,8 +109,8 @@ def test_flat_run_is_not_an_hrl_source(tmp_path, capsys):
 
 def test_incompatible_arenas_are_named(source_run, capsys):
   err = _error(["--src", "ball", "--dst", "ant", "--ckpt", source_run,
-                "--env.arena.n-walls", "4", "--env.control-dt", "0.04"], capsys)
-  assert "env.arena.n_walls" in err and "env.control_dt" in err
+                "--env.arena.width", "4.0", "--env.control-dt", "0.04"], capsys)
+  assert "env.arena.width" in err and "env.control_dt" in err
 
 
 def test_finetuning_an_ll_of_another_size_is_refused(source_run, capsys):
