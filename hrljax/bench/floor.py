@@ -13,6 +13,7 @@ import mujoco
 from mujoco import mjx
 
 from hrljax.envs.config import EnvConfig
+from hrljax.envs.model import physics_xml
 from hrljax.envs.walkers import FLOOR_BIT, Walker, ray_sites_xml
 
 
@@ -20,15 +21,7 @@ def floor_xml(cfg: EnvConfig, walker: Walker) -> str:
   """MJCF of `walker` (ray sites included) on an infinite plane, with the corridor's options."""
   torso = walker.torso_xml.replace("{rays}", ray_sites_xml(cfg.n_rays, cfg.ray_fov_deg))
   return f"""
-<mujoco model="floor_{walker.name}">
-  <compiler angle="radian" inertiafromgeom="true"/>
-  <option timestep="{cfg.timestep:g}" iterations="{cfg.solver_iterations}"
-          ls_iterations="{cfg.ls_iterations}" solver="Newton">
-    <flag eulerdamp="disable"/>
-  </option>
-  <default>
-    <geom condim="3" friction="1 0.5 0.5" solref="0.02 1"/>
-  </default>
+<mujoco model="floor_{walker.name}">{physics_xml(cfg)}
   <worldbody>
     <geom name="floor" type="plane" size="0 0 0.1" contype="0" conaffinity="{FLOOR_BIT}"/>
     {torso}

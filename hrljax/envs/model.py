@@ -68,20 +68,25 @@ def _arena_xml(cfg: EnvConfig) -> str:
 </body>"""
 
 
-def build_xml(cfg: EnvConfig, walker: Walker) -> str:
-  """The MJCF text of the corridor with `walker` at the start."""
-  torso = walker.torso_xml.replace("{rays}", ray_sites_xml(cfg.n_rays, cfg.ray_fov_deg))
+def physics_xml(cfg: EnvConfig) -> str:
+  """The MJCF compiler, solver options and geom defaults every model of `cfg` shares."""
   return f"""
-<mujoco model="walls_corridor_{walker.name}">
   <compiler angle="radian" inertiafromgeom="true"/>
   <option timestep="{cfg.timestep:g}" iterations="{cfg.solver_iterations}"
           ls_iterations="{cfg.ls_iterations}" solver="Newton">
     <flag eulerdamp="disable"/>
   </option>
-  <visual><global offwidth="1280" offheight="720"/><quality shadowsize="2048"/></visual>
   <default>
     <geom condim="3" friction="1 0.5 0.5" solref="0.02 1"/>
-  </default>
+  </default>"""
+
+
+def build_xml(cfg: EnvConfig, walker: Walker) -> str:
+  """The MJCF text of the corridor with `walker` at the start."""
+  torso = walker.torso_xml.replace("{rays}", ray_sites_xml(cfg.n_rays, cfg.ray_fov_deg))
+  return f"""
+<mujoco model="walls_corridor_{walker.name}">{physics_xml(cfg)}
+  <visual><global offwidth="1280" offheight="720"/><quality shadowsize="2048"/></visual>
   <asset>
     <texture name="grid" type="2d" builtin="checker" rgb1="0.25 0.3 0.35" rgb2="0.3 0.35 0.4"
              width="256" height="256" mark="edge" markrgb="0.5 0.55 0.6"/>
