@@ -17,4 +17,4 @@ run -m hrljax.transfer --src ball --dst damaged-ball --ckpt "$ROOT/ball" --ll fi
 run -m hrljax.train --body damaged-ball --run "$ROOT/damaged-scratch" --total-steps "$STEPS"
 run -m hrljax.transfer --src ball --dst damaged-ball --ckpt "$ROOT/ball" --hl finetune \
     --ll finetune --run "$ROOT/damaged-hl-finetune-ll-finetune" --total-steps "$STEPS"
-"$PY" -m experiments.summarize "$ROOT" results/cpu-transfer --baseline damaged-scratch
+"$PY" -m experiments.summarize "$ROOT" results/cpu/transfer-damaged-ball --baseline damaged-scratch
