@@ -21,7 +21,7 @@ from hrljax.envs.corridor import Obs
 from hrljax.hrl import networks
 from hrljax.hrl.agent import HighLevel, LevelParams, LowLevel
 from hrljax.hrl.config import TrainConfig
-from hrljax.hrl.train import Trainer, make_train
+from hrljax.hrl.train import make_train
 from hrljax.run import checkpoint
 from hrljax.run.errors import UserError
 from hrljax.run.loop import CHECKPOINT_DIR, load_config
@@ -88,10 +88,6 @@ def _act_impl(cfg: TrainConfig, action_size: int, deterministic: bool,
 _act_jit = jax.jit(_act_impl, static_argnums=(0, 1, 2))
 
 
-def _levels_like(trainer: Trainer):
-  return jax.eval_shape(lambda k: trainer.init_levels(k), jax.random.PRNGKey(0))
-
-
 def load_policy(run_dir: str, deterministic: bool = True) -> Policy:
   """The agent of a run directory's newest checkpoint.
 
@@ -100,13 +96,9 @@ def load_policy(run_dir: str, deterministic: bool = True) -> Policy:
   """
   cfg = load_config(run_dir)
   trainer = make_train(cfg)
-  hl_like, ll_like = _levels_like(trainer)
   ckpt_dir = f"{run_dir}/{CHECKPOINT_DIR}"
-  like = checkpoint.Checkpoint(hl=hl_like, ll=ll_like,
-                               rng=jax.ShapeDtypeStruct((2,), jnp.uint32),
-                               update=jax.ShapeDtypeStruct((), jnp.int32))
   try:
-    saved = checkpoint.restore(ckpt_dir, like)
+    saved = checkpoint.restore(ckpt_dir, checkpoint.like(trainer))
   except FileNotFoundError as e:
     raise UserError(f"{run_dir} holds no checkpoint yet") from e
   return Policy(config=cfg, hl_params=saved.hl.params if saved.hl is not None else None,

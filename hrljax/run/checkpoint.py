@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 
 import jax
+import jax.numpy as jnp
 import orbax.checkpoint as ocp
 from flax import struct
 
@@ -34,6 +35,14 @@ class Checkpoint:
   ll: ppo.LevelState
   rng: jax.Array
   update: jax.Array
+
+
+def like(trainer) -> Checkpoint:
+  """The structure of a checkpoint of `trainer` (a `hrljax.hrl.train.Trainer`): shapes and
+  dtypes only, computed without running anything; what `restore` needs."""
+  hl, ll = jax.eval_shape(trainer.init_levels, jax.random.PRNGKey(0))
+  return Checkpoint(hl=hl, ll=ll, rng=jax.eval_shape(jax.random.PRNGKey, 0),
+                    update=jax.ShapeDtypeStruct((), jnp.int32))
 
 
 def _manager(directory: str) -> ocp.CheckpointManager:

@@ -161,7 +161,7 @@ def train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None = None,
   """
   resumed = prepare_run_dir(run_dir, cfg, source)
   fns = compiled(cfg)
-  trainer, restart, update, evaluate = fns.trainer, fns.restart, fns.update, fns.evaluate
+  restart, update, evaluate = fns.restart, fns.update, fns.evaluate
   ckpt_dir = os.path.join(run_dir, CHECKPOINT_DIR)
   state = fns.init(jax.random.PRNGKey(cfg.seed), hl, ll)
   if resumed and checkpoint.latest_update(ckpt_dir) is not None:

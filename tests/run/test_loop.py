@@ -21,11 +21,8 @@ def _leaves_equal(a, b) -> bool:
 
 
 def _restore(run_dir, cfg):
-  trainer = make_train(cfg)
-  hl, ll = jax.eval_shape(trainer.init_levels, jax.random.PRNGKey(0))
-  like = checkpoint.Checkpoint(hl=hl, ll=ll, rng=jax.ShapeDtypeStruct((2,), np.uint32),
-                               update=jax.ShapeDtypeStruct((), np.int32))
-  return checkpoint.restore(os.path.join(run_dir, loop.CHECKPOINT_DIR), like)
+  return checkpoint.restore(os.path.join(run_dir, loop.CHECKPOINT_DIR),
+                            checkpoint.like(make_train(cfg)))
 
 
 def test_run_directory_holds_everything(source_run):
