@@ -75,7 +75,7 @@ for path in paths:
           f"{r['compile_s']:>10.1f} {mem:>8.0f}")
   for q in data["ratios"]:
     print(f"{run:<12} {q['name']:<6} {q['num_envs']:>6} {q['value']:>13.2f} >= {q['minimum']:g} "
-          f"{'PASS' if q['passed'] else 'MISS'}")
+          f"{'PASS' if q['passed'] else 'MISS'}{'' if q['applies'] else ' (info only)'}")
 print(data["meta"]["device_kind"], data["meta"]["versions"])
 PY
 exit $status

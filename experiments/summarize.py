@@ -1,11 +1,12 @@
-"""Summarises run directories into a comparison: a markdown table, a JSON file and one plot of
-held-out success against env steps.
+"""Summarises run directories into a comparison: a markdown table, a JSON file and a plot of
+held-out success and return against env steps.
 
     python -m experiments.summarize RUNS_ROOT OUT_PREFIX [--baseline NAME]
 
 writes OUT_PREFIX.md, OUT_PREFIX.json and OUT_PREFIX.png. `--baseline` names the run (a
 folder under RUNS_ROOT) the others are compared with: the env steps each needs to first reach
-50% held-out success, and whether its success is at least the baseline's at every evaluation.
+50% held-out success (and whether that is at most half the baseline's), and whether its success
+and its return are at least the baseline's at every evaluation both have.
 """
 
 from __future__ import annotations
@@ -34,10 +35,20 @@ def first_reaching(points, level: float) -> int | None:
   return next((s for s, succ, _ in points if succ >= level), None)
 
 
-def at_least_everywhere(points, base) -> bool:
-  """Whether success >= the baseline's at every evaluation step both have."""
-  b = {s: succ for s, succ, _ in base}
-  return all(succ >= b[s] for s, succ, _ in points if s in b)
+def at_least_everywhere(points, base, column: int = 1) -> bool:
+  """Whether success (column 1) or return (column 2) is >= the baseline's at every evaluation
+  step both runs have."""
+  b = {p[0]: p[column] for p in base}
+  return all(p[column] >= b[p[0]] for p in points if p[0] in b)
+
+
+def half_the_steps(steps: int | None, base_steps: int | None) -> str:
+  """Whether a run reached a level in at most half the baseline's env steps, in words."""
+  if steps is None:
+    return "no (never reached)"
+  if base_steps is None:
+    return "yes (baseline never reached it)"
+  return "yes" if 2 * steps <= base_steps else "no"
 
 
 def main(argv: list[str]) -> int:
@@ -65,36 +76,50 @@ def main(argv: list[str]) -> int:
              "final_success": pts[-1][1], "final_return": pts[-1][2],
              "steps_to_50": first_reaching(pts, 0.5), "steps_to_90": first_reaching(pts, 0.9),
              "source": src, "curve": pts}
+    compare = {"success": "-", "return": "-", "half": "-"}
     if base is not None and d != args.baseline:
-      entry["at_least_baseline_everywhere"] = at_least_everywhere(pts, base)
+      entry["success_at_least_baseline_everywhere"] = at_least_everywhere(pts, base, 1)
+      entry["return_at_least_baseline_everywhere"] = at_least_everywhere(pts, base, 2)
+      entry["half_the_baseline_steps_to_50"] = half_the_steps(
+          entry["steps_to_50"], first_reaching(base, 0.5))
+      compare = {"success": entry["success_at_least_baseline_everywhere"],
+                 "return": entry["return_at_least_baseline_everywhere"],
+                 "half": entry["half_the_baseline_steps_to_50"]}
     data[d] = entry
     fmt = lambda s: "never" if s is None else f"{s:,}"
     rows.append(f"| {d} | {cfg.body} | {cfg.agent} | {src['hl'] if src else '-'} | "
                 f"{src['ll'] if src else '-'} | {summary['env_steps']:,} | "
-                f"{summary['wall_seconds']:.0f} | {fmt(entry['steps_to_50'])} | "
-                f"{fmt(entry['steps_to_90'])} | {100 * entry['final_success']:.0f}% | "
-                f"{entry['final_return']:.1f} | "
-                f"{entry.get('at_least_baseline_everywhere', '-')} |")
+                f"{fmt(entry['steps_to_50'])} | {fmt(entry['steps_to_90'])} | "
+                f"{100 * entry['final_success']:.0f}% | {entry['final_return']:.1f} | "
+                f"{compare['success']} | {compare['return']} | {compare['half']} |")
   device = next(iter(data.values()))["device"]
   lines = [f"# {os.path.basename(args.out)} ({device})", "",
-           f"Runs under `{args.root}`; held-out success from each run's evaluations.", "",
-           "| run | body | agent | HL | LL | env steps | wall s | steps to 50% | steps to 90% "
-           "| final success | final return | >= baseline at every eval |",
-           "|---|---|---|---|---|---:|---:|---:|---:|---:|---:|---|", *rows]
+           f"Runs under `{args.root}`; held-out success and return from each run's "
+           "evaluations; the comparisons are with the baseline at the evaluation steps both "
+           "runs have. Wall times are in the JSON (runs that shared a GPU or resumed across "
+           "calls have no comparable wall time).", "",
+           "| run | body | agent | HL | LL | env steps | steps to 50% | steps to 90% "
+           "| final success | final return | success >= baseline at every eval "
+           "| return >= baseline at every eval | 50% in <= half the baseline's steps |",
+           "|---|---|---|---|---|---:|---:|---:|---:|---:|---|---|---|", *rows]
   if args.baseline:
     lines += ["", f"Baseline: `{args.baseline}`."]
   with open(args.out + ".md", "w") as f:
     f.write("\n".join(lines) + "\n")
   with open(args.out + ".json", "w") as f:
     json.dump(data, f, indent=2)
-  fig, ax = plt.subplots(figsize=(8, 4.5))
+  fig, (ax_s, ax_r) = plt.subplots(1, 2, figsize=(12, 4.5))
   for d in runs:
     pts = curves[d]
-    ax.plot([s for s, _, _ in pts], [100 * v for _, v, _ in pts], "o-", ms=3, label=d)
-  ax.set(xlabel="env steps", ylabel="held-out success (%)", ylim=(-2, 102),
-         title=os.path.basename(args.out))
-  ax.grid(alpha=0.3)
-  ax.legend(fontsize=8)
+    steps = [p[0] for p in pts]
+    ax_s.plot(steps, [100 * p[1] for p in pts], "o-", ms=3, label=d)
+    ax_r.plot(steps, [p[2] for p in pts], "o-", ms=3, label=d)
+  ax_s.set(xlabel="env steps", ylabel="held-out success (%)", ylim=(-2, 102))
+  ax_r.set(xlabel="env steps", ylabel="held-out return")
+  for ax in (ax_s, ax_r):
+    ax.grid(alpha=0.3)
+  ax_s.legend(fontsize=8)
+  fig.suptitle(f"{os.path.basename(args.out)} ({device})")
   fig.tight_layout()
   fig.savefig(args.out + ".png", dpi=100)
   print("\n".join(lines))

@@ -59,7 +59,8 @@ class Ratio:
     target: the ratio and its minimum.
     num_envs: parallel envs.
     value: num's env steps/s over den's.
-    applies: whether the target applies here (a GPU at `TARGET_MIN_ENVS` envs or more).
+    applies: whether the target applies here (a GPU at `TARGET_MIN_ENVS` envs or more, a body
+      the target is set for).
   """
 
   target: Target
@@ -98,7 +99,7 @@ class Meta:
   notes: tuple[str, ...] = ()
 
 
-def compute_ratios(results: list[Result], backend: str) -> list[Ratio]:
+def compute_ratios(results: list[Result], backend: str, body: str) -> list[Ratio]:
   """Every target ratio whose two parts were measured at the same number of envs."""
   sps = {(r.part, r.num_envs): r.env_steps_per_s for r in results
          if r.env_steps_per_s is not None}
@@ -107,7 +108,8 @@ def compute_ratios(results: list[Result], backend: str) -> list[Ratio]:
     for t in TARGETS:
       if (t.num, n) in sps and (t.den, n) in sps:
         out.append(Ratio(target=t, num_envs=n, value=sps[(t.num, n)] / sps[(t.den, n)],
-                         applies=backend == "gpu" and n >= TARGET_MIN_ENVS))
+                         applies=(backend == "gpu" and n >= TARGET_MIN_ENVS
+                                  and body.startswith(t.body_prefix))))
   return out
 
 
@@ -133,7 +135,7 @@ def _ratio_json(r: Ratio) -> dict[str, Any]:
 def report_json(meta: Meta, results: list[Result]) -> dict[str, Any]:
   """The whole report as JSON values: meta, one entry per result, the ratios."""
   return dict(meta=dataclasses.asdict(meta), results=[_result_json(r) for r in results],
-              ratios=[_ratio_json(r) for r in compute_ratios(results, meta.backend)])
+              ratios=[_ratio_json(r) for r in compute_ratios(results, meta.backend, meta.body)])
 
 
 def _num(x: float | None, digits: int = 3) -> str:
@@ -175,12 +177,14 @@ def markdown(meta: Meta, results: list[Result]) -> str:
         f"| {r.num_envs} | {PART_LABELS[r.part]} | {_num(r.env_steps_per_s)} "
         f"| {_num(r.physics_steps_per_s)} | {_num(t.median_s)} | {r.env_steps_per_call} "
         f"| {_num(t.compile_s)} | {_num(mem)} |")
-  ratios = compute_ratios(results, meta.backend)
+  ratios = compute_ratios(results, meta.backend, meta.body)
   if ratios:
     lines += ["", "| envs | ratio | value | target | result |", "|---:|---|---:|---:|---|"]
     for r in ratios:
       verdict = "PASS" if r.passed else "MISS"
-      if not r.applies:
+      if not r.applies and not meta.body.startswith(r.target.body_prefix):
+        verdict += f" (info: target is for {r.target.body_prefix} bodies)"
+      elif not r.applies:
         verdict += f" (info: target is for one GPU at >= {TARGET_MIN_ENVS} envs)"
       lines.append(f"| {r.num_envs} | {_ratio_label(r.target)} | {r.value:.2f} "
                    f"| >= {r.target.minimum:g} | {verdict} |")

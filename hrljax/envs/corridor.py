@@ -126,6 +126,7 @@ class CorridorEnv:
     self._pool_centres = jax.vmap(lambda l: arena.wall_centres(l, cfg.arena))(pool)
     self._pool_maps = jax.jit(jax.vmap(lambda l: minimap.course_map(l, cfg)))(pool)
     self._data0 = mjx.make_data(self.mjx_model)
+    self._acc_sensors = bool(np.any(m.sensor_needstage == mujoco.mjtStage.mjSTAGE_ACC))
 
   @property
   def action_size(self) -> int:
@@ -139,19 +140,28 @@ class CorridorEnv:
 
   def reset(self, key: jax.Array) -> State:
     """Starts an episode on a layout drawn from the pool by `key`, at a noisy start pose."""
-    k_layout, k_pose, k_rng = jax.random.split(key, 3)
-    layout = jax.random.randint(k_layout, (), 0, self.pool_size)
-    data = self._start_data(k_pose, layout)
+    data, layout, rng = self._fresh(key)
     zero = jnp.zeros((), bool)
-    info = EnvInfo(rng=k_rng, layout=layout, step=jnp.zeros((), jnp.int32), terminated=zero,
+    info = EnvInfo(rng=rng, layout=layout, step=jnp.zeros((), jnp.int32), terminated=zero,
                    truncated=zero, success=zero, episode_return=jnp.zeros(()))
     return State(data=data, obs=self._observe(data, layout), reward=jnp.zeros(()), done=zero,
                  info=info)
 
   def step(self, state: State, action: jax.Array) -> State:
     """`advance`, then auto-reset: a finished episode's state comes back with the next
-    episode's data and observation, and the finishing step's reward, flags and return."""
-    return self.reset_done(self.advance(state, action))
+    episode's data and observation, and the finishing step's reward, flags and return.
+
+    Equal to `reset_done(advance(state, action))`, but observes once, of the data kept (the
+    rays and minimap of the finished episode's last state and of the unused fresh start are
+    never computed).
+    """
+    d, reward, done, info = self._transition(state, action)
+    rng, key = jax.random.split(info.rng)
+    fresh, layout, fresh_rng = self._fresh(key)
+    d = jax.tree.map(lambda a, b: jnp.where(done, a, b), fresh, d)
+    layout = jnp.where(done, layout, info.layout)
+    info = info.replace(rng=jnp.where(done, fresh_rng, rng), layout=layout)
+    return State(data=d, obs=self._observe(d, layout), reward=reward, done=done, info=info)
 
   def advance(self, state: State, action: jax.Array) -> State:
     """One control step of `control_dt` seconds, with no auto-reset.
@@ -164,6 +174,12 @@ class CorridorEnv:
     Returns:
       The next state; `reward` is the forward velocity along x times the reward weight.
     """
+    d, reward, done, info = self._transition(state, action)
+    return State(data=d, obs=self._observe(d, state.info.layout), reward=reward, done=done,
+                 info=info)
+
+  def _transition(self, state: State, action: jax.Array):
+    """`advance` without the observation: (data, reward, done, info) of the next state."""
     cfg = self.cfg
     x_before = state.data.xpos[self._torso, 0]
     d = self._sync_kinematics(self.physics_step(state.data, action, state.info.layout))
@@ -178,8 +194,7 @@ class CorridorEnv:
     info = state.info.replace(
         step=step, terminated=terminated, truncated=truncated, success=success,
         episode_return=jnp.where(state.done, 0.0, state.info.episode_return) + reward)
-    return State(data=d, obs=self._observe(d, state.info.layout), reward=reward,
-                 done=terminated | truncated, info=info)
+    return d, reward, terminated | truncated, info
 
   def physics_step(self, data: mjx.Data, action: jax.Array, layout: jax.Array) -> mjx.Data:
     """The physics of one control step: clips `action` (action_size,) to [-1, 1], moves the
@@ -215,6 +230,12 @@ class CorridorEnv:
     return state.replace(data=pick(fresh.data, state.data), obs=pick(fresh.obs, state.obs),
                          info=info)
 
+  def _fresh(self, key: jax.Array) -> tuple[mjx.Data, jax.Array, jax.Array]:
+    """A new episode's start data, its layout index drawn from the pool and its rng key."""
+    k_layout, k_pose, k_rng = jax.random.split(key, 3)
+    layout = jax.random.randint(k_layout, (), 0, self.pool_size)
+    return self._start_data(k_pose, layout), layout, k_rng
+
   def _start_data(self, key: jax.Array, layout: jax.Array) -> mjx.Data:
     """mjx.Data at the start pose with the layout's walls in place, kinematics computed."""
     cfg, m = self.cfg, self.mj_model
@@ -234,7 +255,9 @@ class CorridorEnv:
     mocap = self._data0.mocap_pos.at[self._wall_mocap].set(self._pool_centres[layout])
     mocap = self._place_proxy(mocap, qpos[0], layout)
     d = self._data0.replace(qpos=qpos, mocap_pos=mocap)
-    return mjx.forward(self.mjx_model, d)
+    if self._acc_sensors:
+      return mjx.forward(self.mjx_model, d)
+    return self._sync_kinematics(d)
 
   def _place_proxy(self, mocap_pos: jax.Array, x: jax.Array, layout: jax.Array) -> jax.Array:
     """Moves the collision proxy onto the wall whose centre line is nearest to `x`."""

@@ -24,9 +24,9 @@ def _results():
           Result("c", 1024, 40960, 5, skipped="hrljax.hrl.train is not importable yet")]
 
 
-def _meta(backend="gpu"):
+def _meta(backend="gpu", body="ant"):
   return Meta(date="2025-01-02T0304", backend=backend, device_kind="NVIDIA H100 80GB HBM3",
-              device_count=1, versions={"jax": "0.11.0", "mujoco": "4.0.1"}, body="ball",
+              device_count=1, versions={"jax": "0.11.0", "mujoco": "4.0.1"}, body=body,
               config={"bench": {"arena": "full", "reps": 3}}, notes=("what is timed",))
 
 
@@ -39,14 +39,16 @@ def test_result_throughput():
 
 
 def test_ratios_and_targets():
-  ratios = {r.target.name: r for r in report.compute_ratios(_results(), "gpu")}
+  ratios = {r.target.name: r for r in report.compute_ratios(_results(), "gpu", "ant-1leg")}
   assert set(ratios) == {"b/a", "c/a", "c/d", "a/floor"}  # 1024 envs lacks the pairs
   assert ratios["b/a"].value == pytest.approx(0.9) and ratios["b/a"].passed
   assert ratios["c/a"].value == pytest.approx(0.5) and not ratios["c/a"].passed
   assert ratios["c/d"].value == pytest.approx(0.8) and not ratios["c/d"].passed
   assert ratios["a/floor"].value == pytest.approx(0.8) and ratios["a/floor"].passed
   assert all(r.applies and r.num_envs == 4096 for r in ratios.values())
-  assert not any(r.applies for r in report.compute_ratios(_results(), "cpu"))
+  assert not any(r.applies for r in report.compute_ratios(_results(), "cpu", "ant"))
+  ball = {r.target.name: r.applies for r in report.compute_ratios(_results(), "gpu", "ball")}
+  assert ball == {"b/a": True, "c/a": True, "c/d": True, "a/floor": False}
 
 
 def test_write_json_and_markdown(tmp_path):
@@ -67,7 +69,7 @@ def test_write_json_and_markdown(tmp_path):
                                passed=False, applies=True)
 
   md = open(md_path).read()
-  assert md.startswith("# hrljax benchmark: ball on NVIDIA H100 80GB HBM3 (gpu)")
+  assert md.startswith("# hrljax benchmark: ant on NVIDIA H100 80GB HBM3 (gpu)")
   assert "| 4096 | (a) walls corridor physics | 800 | 4,000 | 1.25 | 1000 | 1.5 | 5 |" in md
   assert "| 4096 | (b)/(a) | 0.90 | >= 0.9 | PASS |" in md
   assert "| 4096 | (c)/(d) | 0.80 | >= 1 | MISS |" in md
@@ -84,3 +86,9 @@ def test_targets_off_gpu_are_information():
 def test_default_prefix():
   assert report.default_prefix("ant-3legs", "NVIDIA H100 80GB HBM3", "2025-01-02T0304") == (
       "results/bench-ant-3legs-nvidia-h100-80gb-hbm3-2025-01-02t0304")
+
+
+def test_floor_target_is_information_for_the_ball():
+  md = report.markdown(_meta("gpu", body="ball"), _results())
+  assert "| 4096 | (a)/floor | 0.80 | >= 0.8 | PASS (info: target is for ant bodies) |" in md
+  assert "| 4096 | (b)/(a) | 0.90 | >= 0.9 | PASS |" in md

@@ -6,6 +6,7 @@ import jax
 import mujoco
 import numpy as np
 import pytest
+from mujoco import mjx
 
 from hrljax.envs import BODIES, arena, make_config, make_env
 from .rollouts import N_ENVS, N_STEPS, reset_keys, to_numpy
@@ -251,3 +252,41 @@ def test_ant_low_torso_is_fallen(bodies):
   xpos = data.xpos.copy()
   xpos[_torso(env), 2] = env.walker.min_torso_height - 0.01
   assert bool(env._fallen(data.replace(xpos=xpos)))
+
+
+@pytest.mark.bodies("ball")
+def test_step_equals_advance_then_reset_done(bodies):
+  """`step` (which observes once, of the data it keeps) agrees with `reset_done(advance(.))`
+  (which observes both the finished and the fresh state), on a batch where envs 1 and 2 end
+  their episode on this step (truncated; pushed past the goal) and envs 0 and 3 go on."""
+  jitted = bodies.jitted("ball")
+  env, cfg = jitted.env, jitted.env.cfg
+  state = _editable(bodies.rollout("ball").at(10))
+  state.info.step[1] = cfg.time_limit - 1
+  state.data.qpos[2, 0] = cfg.arena.goal_x + 0.5  # slide_x: the torso's x
+  action = bodies.rollout("ball").actions[10]
+  fused = to_numpy(jitted.step(state, action))
+  split = to_numpy(jax.jit(jax.vmap(lambda s, a: env.reset_done(env.advance(s, a))))(
+      state, action))
+  np.testing.assert_array_equal(fused.done, [False, True, True, False])
+  for name in ("obs", "info", "reward", "done"):
+    for a, b in zip(jax.tree.leaves(getattr(fused, name)), jax.tree.leaves(getattr(split, name))):
+      np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5, err_msg=name)
+  np.testing.assert_allclose(fused.data.qpos, split.data.qpos, atol=1e-6)
+
+
+@pytest.mark.bodies("ball")
+def test_ball_start_without_forward_observes_as_with_it(bodies):
+  """Ball's start data skips `mjx.forward` (its sensors need no accelerations): the start
+  observation equals that of the fully forwarded start data; the Ant keeps the forward."""
+  env = bodies.jitted("ball").env
+  assert not env._acc_sensors and bodies.jitted("ant").env._acc_sensors
+  key, layout = jax.random.PRNGKey(3), 5
+
+  def both(key):
+    d = env._start_data(key, layout)
+    return env._observe(d, layout), env._observe(mjx.forward(env.mjx_model, d), layout)
+
+  kin, full = to_numpy(jax.jit(both)(key))
+  for a, b in zip(jax.tree.leaves(kin), jax.tree.leaves(full)):
+    np.testing.assert_allclose(a, b, atol=1e-6)

@@ -1,0 +1,130 @@
+#!/usr/bin/env bash
+# The GPU transfer study of issue 4, in stages that each fit one 10-minute command:
+#   ball  train the ball source, then (4 processes at once) damaged-ball from scratch and
+#         ball -> damaged-ball with frozen HL + fresh LL, frozen HL + finetuned LL, finetuned
+#         HL + finetuned LL
+#   ant   ant from scratch (also the source of `legs`) and ball -> ant with frozen and with
+#         finetuned HL (needs the ball stage's source)
+#   legs  ant-1leg (LEGS="3legs 2legs 1leg" for all) from scratch and ant -> ant-<n> with a
+#         frozen HL (needs the ant stage's scratch run as source)
+# Every run of a destination uses the same seed and the same env-step budget as its scratch
+# run. Run from the repo root on the GPU machine after the wheel prelude, with $OUT set:
+#   bash experiments/gpu_transfer.sh ball [ant] [legs]
+# Results: $OUT/transfer-<stage>.tgz holds every run directory of ROOT without checkpoints and
+# TensorBoard files (config, metrics.jsonl, summary.json, learning curve); the ball and ant
+# stages also write $OUT/source-<body>.tgz, the source run with its newest checkpoint only, so a
+# later call on a fresh machine can transfer from it (unpack it under ROOT, carry ROOT).
+# Runs already complete under ROOT are skipped; a run stopped by the time budget resumes.
+# Summarise here afterwards with experiments/summarize.py, one destination folder at a time.
+#
+# Processes that run at once share the GPU (XLA_PYTHON_CLIENT_MEM_FRACTION each) and time-slice
+# it, so their steps/s are not speed measurements (the benchmark is); their curves against env
+# steps are what this study records. Every process gets --time-budget-s so that all of them stop,
+# evaluated and checkpointed, before CALL_BUDGET_S (default 560 s) from the start.
+set -u -o pipefail
+: "${OUT:?set OUT to the folder the results go to}"
+PY=${PYTHON:-python3}
+ROOT=${ROOT:-runs/gpu-transfer}
+SEED=${SEED:-0}
+BALL_STEPS=${BALL_STEPS:-12000000}
+ANT_STEPS=${ANT_STEPS:-60000000}
+LEGS=${LEGS:-1leg}
+DEADLINE=$(( $(date +%s) + ${CALL_BUDGET_S:-560} ))
+COMMON=(--seed "$SEED" --eval-every "${EVAL_EVERY:-10}" --checkpoint-every "${CKPT_EVERY:-25}")
+export PYTHONUNBUFFERED=1
+mkdir -p "$OUT" "$ROOT"
+
+done_run() {
+  "$PY" -c 'import json,sys; sys.exit(0 if json.load(open(sys.argv[1])).get("complete") else 1)' \
+    "$ROOT/$1/summary.json" 2>/dev/null
+}
+
+# go MODULE NAME FLAGS...: one training process for run ROOT/NAME, its log tagged with NAME
+# (progress bars dropped), skipped when the run is complete.
+go() {
+  local module=$1 name=$2
+  shift 2
+  if done_run "$name"; then echo "[$name] complete, skipped"; return 0; fi
+  local budget=$(( DEADLINE - $(date +%s) - 30 ))
+  if (( budget < 60 )); then echo "[$name] not started: ${budget} s left"; return 0; fi
+  mkdir -p "$(dirname "$ROOT/$name")"
+  XLA_PYTHON_CLIENT_MEM_FRACTION=${MEM:-0.15} "$PY" -m "$module" --run "$ROOT/$name" \
+    --time-budget-s "$budget" "${COMMON[@]}" "$@" 2>&1 \
+    | tr '\r' '\n' | grep --line-buffered -v '%|\|^ *$' | sed -u "s|^|[$name] |"
+}
+
+# pack STAGE DIR...: the runs of DIRs without checkpoints into $OUT/transfer-STAGE.tgz.
+pack() {
+  local stage=$1
+  shift
+  tar czf "$OUT/transfer-$stage.tgz" --exclude=checkpoints --exclude=tensorboard -C "$ROOT" "$@"
+}
+
+# pack_source BODY NAME: run ROOT/NAME with its newest checkpoint only, into source-BODY.tgz.
+pack_source() {
+  local run="$ROOT/$2" tmp newest
+  [[ -d $run/checkpoints ]] || return 0
+  newest=$(ls "$run/checkpoints" | sort -n | tail -1)
+  tmp=$(mktemp -d)
+  mkdir -p "$tmp/$2/checkpoints"
+  find "$run" -maxdepth 1 -type f -exec cp {} "$tmp/$2/" \;
+  cp -r "$run/checkpoints/$newest" "$tmp/$2/checkpoints/"
+  tar czf "$OUT/source-$1.tgz" -C "$tmp" "$2"
+  rm -rf "$tmp"
+}
+
+stage_ball() {
+  local d=damaged-ball src=(--src ball --dst damaged-ball --ckpt "$ROOT/sources/ball")
+  go hrljax.train sources/ball --body ball --total-steps "$BALL_STEPS"
+  go hrljax.train $d/scratch --body damaged-ball --total-steps "$BALL_STEPS" &
+  go hrljax.transfer $d/hl-frozen-ll-fresh "${src[@]}" --ll fresh --total-steps "$BALL_STEPS" &
+  go hrljax.transfer $d/hl-frozen-ll-finetune "${src[@]}" --ll finetune \
+    --total-steps "$BALL_STEPS" &
+  go hrljax.transfer $d/hl-finetune-ll-finetune "${src[@]}" --hl finetune --ll finetune \
+    --total-steps "$BALL_STEPS" &
+  wait
+  pack ball sources/ball $d
+  pack_source ball sources/ball
+}
+
+stage_ant() {
+  local src=(--src ball --dst ant --ckpt "$ROOT/sources/ball")
+  go hrljax.train ant/scratch --body ant --total-steps "$ANT_STEPS" &
+  go hrljax.transfer ant/from-ball-hl-frozen "${src[@]}" --total-steps "$ANT_STEPS" &
+  [[ ${ANT_HL_FINETUNE:-1} == 1 ]] && go hrljax.transfer ant/from-ball-hl-finetune "${src[@]}" \
+    --hl finetune --total-steps "$ANT_STEPS" &
+  wait
+  pack ant ant
+  pack_source ant ant/scratch
+}
+
+stage_legs() {
+  local n dirs=()
+  for n in $LEGS; do
+    go hrljax.train "ant-$n/scratch" --body "ant-$n" --total-steps "$ANT_STEPS" &
+    go hrljax.transfer "ant-$n/from-ant-hl-frozen" --src ant --dst "ant-$n" \
+      --ckpt "$ROOT/ant/scratch" --total-steps "$ANT_STEPS" &
+    dirs+=("ant-$n")
+  done
+  wait
+  pack legs "${dirs[@]}"
+}
+
+nvidia-smi --query-gpu=name --format=csv,noheader || true
+for stage in "$@"; do
+  case $stage in
+    ball) stage_ball ;;
+    ant) stage_ant ;;
+    legs) stage_legs ;;
+    *) echo "unknown stage $stage (ball, ant, legs)" >&2; exit 2 ;;
+  esac
+done
+"$PY" - "$ROOT" <<'PY'
+import glob, json, os, sys
+for path in sorted(glob.glob(os.path.join(sys.argv[1], "**", "summary.json"), recursive=True)):
+  s = json.load(open(path))
+  e = s.get("final_eval", {})
+  print(f"{os.path.relpath(os.path.dirname(path), sys.argv[1]):<36} {s['env_steps']:>11,} "
+        f"complete={s['complete']} success={e.get('success', float('nan')):.3f} "
+        f"return={e.get('return', float('nan')):.1f} {s['wall_seconds']:.0f} s")
+PY
