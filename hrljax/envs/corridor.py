@@ -83,6 +83,22 @@ class State:
   info: EnvInfo
 
 
+def _start_needs_forward(m: mujoco.MjModel) -> bool:
+  """Whether a start state needs a full `mjx.forward` for its observation.
+
+  Positions and velocities (all a start observation reads but acceleration-stage sensors) come
+  from kinematics alone. An acceleration sensor needs the forward dynamics, unless the walker
+  starts at rest, in the air and free of constraints: then it falls freely and the Ant's
+  accelerometer reads exactly 0, its value in fresh data. Checked here with C MuJoCo at the
+  reference pose (and in the tests at noisy start poses).
+  """
+  if not np.any(m.sensor_needstage == mujoco.mjtStage.mjSTAGE_ACC):
+    return False
+  d = mujoco.MjData(m)
+  mujoco.mj_forward(m, d)
+  return d.nefc > 0
+
+
 def _ids(m: mujoco.MjModel, kind: mujoco.mjtObj, names) -> np.ndarray:
   return np.array([mujoco.mj_name2id(m, kind, n) for n in names], dtype=np.int32)
 
@@ -126,7 +142,7 @@ class CorridorEnv:
     self._pool_centres = jax.vmap(lambda l: arena.wall_centres(l, cfg.arena))(pool)
     self._pool_maps = jax.jit(jax.vmap(lambda l: minimap.course_map(l, cfg)))(pool)
     self._data0 = mjx.make_data(self.mjx_model)
-    self._acc_sensors = bool(np.any(m.sensor_needstage == mujoco.mjtStage.mjSTAGE_ACC))
+    self._start_needs_forward = _start_needs_forward(m)
 
   @property
   def action_size(self) -> int:
@@ -255,7 +271,7 @@ class CorridorEnv:
     mocap = self._data0.mocap_pos.at[self._wall_mocap].set(self._pool_centres[layout])
     mocap = self._place_proxy(mocap, qpos[0], layout)
     d = self._data0.replace(qpos=qpos, mocap_pos=mocap)
-    if self._acc_sensors:
+    if self._start_needs_forward:
       return mjx.forward(self.mjx_model, d)
     return self._sync_kinematics(d)
 

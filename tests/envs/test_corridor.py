@@ -275,18 +275,42 @@ def test_step_equals_advance_then_reset_done(bodies):
   np.testing.assert_allclose(fused.data.qpos, split.data.qpos, atol=1e-6)
 
 
-@pytest.mark.bodies("ball")
-def test_ball_start_without_forward_observes_as_with_it(bodies):
-  """Ball's start data skips `mjx.forward` (its sensors need no accelerations): the start
-  observation equals that of the fully forwarded start data; the Ant keeps the forward."""
-  env = bodies.jitted("ball").env
-  assert not env._acc_sensors and bodies.jitted("ant").env._acc_sensors
-  key, layout = jax.random.PRNGKey(3), 5
+@pytest.mark.parametrize("body", ["ball", "ant"])
+def test_start_without_forward_observes_as_with_it(bodies, body):
+  """Start data skip `mjx.forward` (kinematics only): the start observation, the Ant's
+  accelerometer included, equals that of the fully forwarded start data."""
+  env = bodies.jitted(body).env
+  assert not env._start_needs_forward
+  layout = 5
 
   def both(key):
     d = env._start_data(key, layout)
     return env._observe(d, layout), env._observe(mjx.forward(env.mjx_model, d), layout)
 
-  kin, full = to_numpy(jax.jit(both)(key))
+  kin, full = to_numpy(jax.jit(jax.vmap(both))(reset_keys()))
   for a, b in zip(jax.tree.leaves(kin), jax.tree.leaves(full)):
-    np.testing.assert_allclose(a, b, atol=1e-6)
+    np.testing.assert_allclose(a, b, atol=1e-5)
+
+
+@pytest.mark.parametrize("body", [b for b in BODIES if b.startswith("ant")])
+def test_ant_starts_in_the_air_free_of_constraints(body):
+  """Why the Ant's start needs no forward dynamics: at 200 noisy start poses (the env's
+  noise ranges), C MuJoCo finds no contact and no constraint, and the accelerometer reads 0
+  (free fall)."""
+  env = make_env(body, arena="short")
+  m, cfg = env.mj_model, env.cfg
+  d = mujoco.MjData(m)
+  rng = np.random.default_rng(0)
+  acc = next(i for i in range(m.nsensor)
+             if m.sensor_type[i] == mujoco.mjtSensor.mjSENS_ACCELEROMETER)
+  for _ in range(200):
+    d.qpos[:], d.qvel[:], d.ctrl[:] = m.qpos0, 0.0, 0.0
+    d.qpos[0:2] = rng.uniform(-cfg.init_pos_noise, cfg.init_pos_noise, 2)
+    yaw = rng.uniform(-cfg.init_heading_noise, cfg.init_heading_noise)
+    d.qpos[3:7] = np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)
+    d.qpos[env._hinge_adr] += rng.uniform(-cfg.init_joint_noise, cfg.init_joint_noise,
+                                          len(env._hinge_adr))
+    mujoco.mj_forward(m, d)
+    assert d.ncon == 0 and d.nefc == 0
+    np.testing.assert_allclose(d.sensordata[m.sensor_adr[acc]:m.sensor_adr[acc] + 3], 0.0,
+                               atol=1e-9)
