@@ -70,7 +70,8 @@ def save(directory: str, ckpt: Checkpoint) -> None:
 
 def restore(directory: str, like: Checkpoint, update: int | None = None) -> Checkpoint:
   """Restores the checkpoint of `update` (default: the newest) into the structure of `like`
-  (a `Checkpoint` of arrays or `jax.ShapeDtypeStruct`s).
+  (a `Checkpoint` of arrays or `jax.ShapeDtypeStruct`s), onto this process's first device,
+  whatever devices saved it (a run trained on a GPU loads on a CPU-only machine).
 
   Raises:
     FileNotFoundError: when `directory` holds no checkpoint.
@@ -79,5 +80,7 @@ def restore(directory: str, like: Checkpoint, update: int | None = None) -> Chec
     step = m.latest_step() if update is None else update
     if step is None:
       raise FileNotFoundError(f"no checkpoint in {directory}")
-    abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), like)
+    here = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+    abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=here),
+                            like)
     return m.restore(step, args=ocp.args.StandardRestore(abstract))
