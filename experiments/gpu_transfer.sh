@@ -8,7 +8,13 @@
 #   legs  ant-1leg (LEGS="3legs 2legs 1leg" for all) from scratch and ant -> ant-<n> with a
 #         frozen HL (needs the ant stage's scratch run as source)
 # Every run of a destination uses the same seed and the same env-step budget as its scratch
-# run. Run from the repo root on the GPU machine after the wheel prelude, with $OUT set:
+# run. Settings (environment variables): SEED (0), BALL_STEPS (12M), ANT_STEPS (60M), LEGS
+# ("1leg"), ANT_HL_FINETUNE (1: also ball -> ant with a finetuned HL; 0 leaves it out),
+# EVAL_EVERY (10 updates), CKPT_EVERY (25), CALL_BUDGET_S (560), ROOT (runs/gpu-transfer), MEM
+# (0.15 of the GPU's memory per process). Recorded (results/gpu/transfer-*): `ball`, then
+# `ANT_HL_FINETUNE=0 ANT_STEPS=70000000 CALL_BUDGET_S=555 ... ball ant` (which finished the
+# three ball-stage runs the first call's budget had stopped, then ran the ant stage until the
+# budget stopped it). Run from the repo root on the GPU machine after the wheel prelude, with $OUT set:
 #   bash experiments/gpu_transfer.sh ball [ant] [legs]
 # Results: $OUT/transfer-<stage>.tgz holds every run directory of ROOT without checkpoints and
 # TensorBoard files (config, metrics.jsonl, summary.json, learning curve); the ball and ant
