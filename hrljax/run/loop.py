@@ -160,9 +160,14 @@ def train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None = None,
     The run's summary (also written to `summary.json`).
   """
   resumed = prepare_run_dir(run_dir, cfg, source)
+  ckpt_dir = os.path.join(run_dir, CHECKPOINT_DIR)
+  if resumed and checkpoint.latest_update(ckpt_dir) is None:
+    done = max((r["update"] for r in metrics.read(run_dir)), default=0)
+    if done > 0:
+      raise UserError(f"{run_dir} has metrics up to update {done} but no checkpoint to resume "
+                      f"from; give a new RUN= (or delete that folder to start it over)")
   fns = compiled(cfg)
   restart, update, evaluate = fns.restart, fns.update, fns.evaluate
-  ckpt_dir = os.path.join(run_dir, CHECKPOINT_DIR)
   state = fns.init(jax.random.PRNGKey(cfg.seed), hl, ll)
   if resumed and checkpoint.latest_update(ckpt_dir) is not None:
     saved = checkpoint.restore(ckpt_dir, _checkpoint_of(state))

@@ -86,3 +86,15 @@ def test_load_policy_acts_like_the_checkpoint(source_run):
     steps.append(int(carry.step_in_block))
     assert action.shape == (env.action_size,) and np.all(np.abs(np.asarray(action)) <= 1)
   assert steps == [1, 2, 3, 4, 0, 1]
+
+
+def test_refuses_to_restart_a_run_whose_checkpoints_are_gone(tmp_path, source_run):
+  """A run folder copied without its checkpoints (as results/ keeps them) is not silently
+  trained over from update 0: the loop refuses before compiling, and its metrics stay."""
+  import shutil
+  copy = str(tmp_path / "copied")
+  shutil.copytree(source_run, copy, ignore=shutil.ignore_patterns(loop.CHECKPOINT_DIR))
+  before = open(os.path.join(copy, "metrics.jsonl")).read()
+  with pytest.raises(UserError, match="metrics up to update 2 but no checkpoint"):
+    loop.train(tiny_config(), copy, log=lambda *_: None)
+  assert open(os.path.join(copy, "metrics.jsonl")).read() == before
