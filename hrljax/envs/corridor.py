@@ -172,12 +172,8 @@ class CorridorEnv:
     never computed).
     """
     d, reward, done, info = self._transition(state, action)
-    rng, key = jax.random.split(info.rng)
-    fresh, layout, fresh_rng = self._fresh(key)
-    d = jax.tree.map(lambda a, b: jnp.where(done, a, b), fresh, d)
-    layout = jnp.where(done, layout, info.layout)
-    info = info.replace(rng=jnp.where(done, fresh_rng, rng), layout=layout)
-    return State(data=d, obs=self._observe(d, layout), reward=reward, done=done, info=info)
+    d, info = self._swap_in_fresh(done, d, info)
+    return State(data=d, obs=self._observe(d, info.layout), reward=reward, done=done, info=info)
 
   def advance(self, state: State, action: jax.Array) -> State:
     """One control step of `control_dt` seconds, with no auto-reset.
@@ -238,13 +234,20 @@ class CorridorEnv:
 
   def reset_done(self, state: State) -> State:
     """Where `state.done`, swaps in a fresh episode's data, observation and layout."""
-    rng, key = jax.random.split(state.info.rng)
-    fresh = self.reset(key)
-    pick = lambda new, old: jax.tree.map(lambda a, b: jnp.where(state.done, a, b), new, old)
-    info = state.info.replace(rng=jnp.where(state.done, fresh.info.rng, rng),
-                              layout=jnp.where(state.done, fresh.info.layout, state.info.layout))
-    return state.replace(data=pick(fresh.data, state.data), obs=pick(fresh.obs, state.obs),
-                         info=info)
+    d, info = self._swap_in_fresh(state.done, state.data, state.info)
+    obs = jax.tree.map(lambda a, b: jnp.where(state.done, a, b), self._observe(d, info.layout),
+                       state.obs)
+    return state.replace(data=d, obs=obs, info=info)
+
+  def _swap_in_fresh(self, done: jax.Array, data: mjx.Data,
+                     info: EnvInfo) -> tuple[mjx.Data, EnvInfo]:
+    """Where `done`, a fresh episode's start data, layout and rng key replace `data` and
+    `info`'s; elsewhere the rng key moves on. The auto-reset of `step` and `reset_done`."""
+    rng, key = jax.random.split(info.rng)
+    fresh, layout, fresh_rng = self._fresh(key)
+    data = jax.tree.map(lambda a, b: jnp.where(done, a, b), fresh, data)
+    return data, info.replace(rng=jnp.where(done, fresh_rng, rng),
+                              layout=jnp.where(done, layout, info.layout))
 
   def _fresh(self, key: jax.Array) -> tuple[mjx.Data, jax.Array, jax.Array]:
     """A new episode's start data, its layout index drawn from the pool and its rng key."""
