@@ -161,7 +161,8 @@ def train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None = None,
   """
   resumed = prepare_run_dir(run_dir, cfg, source)
   ckpt_dir = os.path.join(run_dir, CHECKPOINT_DIR)
-  if resumed and checkpoint.latest_update(ckpt_dir) is None:
+  saved_update = checkpoint.latest_update(ckpt_dir) if resumed else None
+  if resumed and saved_update is None:
     done = max((r["update"] for r in metrics.read(run_dir)), default=0)
     if done > 0:
       raise UserError(f"{run_dir} has metrics up to update {done} but no checkpoint to resume "
@@ -169,8 +170,8 @@ def train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None = None,
   fns = compiled(cfg)
   restart, update, evaluate = fns.restart, fns.update, fns.evaluate
   state = fns.init(jax.random.PRNGKey(cfg.seed), hl, ll)
-  if resumed and checkpoint.latest_update(ckpt_dir) is not None:
-    saved = checkpoint.restore(ckpt_dir, _checkpoint_of(state))
+  if saved_update is not None:
+    saved = checkpoint.restore(ckpt_dir, _checkpoint_of(state), saved_update)
     state = restart(TrainState(hl=saved.hl, ll=saved.ll, carry=state.carry, rng=saved.rng,
                                update=saved.update))
     log(f"resuming {run_dir} at update {int(saved.update)}")
