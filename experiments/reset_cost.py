@@ -4,8 +4,9 @@ kinematics-only), with the kinematics-only start, and `env.advance` (no auto-res
 
     python -m experiments.reset_cost [--body ant] [--num-envs 256] [--steps 20] [--out PREFIX]
 
-One process, jitted `lax.scan` of `steps` env steps over `jax.vmap`, uniform random actions,
-the median of 3 timed calls after 2 warm-up calls; writes PREFIX.json (default
+The benchmark's own rollouts and timing (`hrljax.bench.rollouts`, `hrljax.bench.timing.measure`:
+random actions, `vmap` over envs, `lax.scan` over `steps` env steps, chained calls, the median of
+5 after 2 warm-up calls), one process; writes PREFIX.json (default
 results/<backend>/reset-cost-<body>). A measurement, not a test: on a CPU the ratios are the
 information, absolute speed belongs to `make bench` on a GPU.
 """
@@ -13,30 +14,24 @@ information, absolute speed belongs to `make bench` on a GPU.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import sys
-import time
 
 import jax
 
+from hrljax.bench.rollouts import (Physics, env_step_rollout, first_carry, random_rollout,
+                                   walls_physics_rollout)
+from hrljax.bench.timing import measure
 from hrljax.envs import make_env
 
-
-def _median_seconds(f, *args) -> float:
-  for _ in range(2):
-    jax.block_until_ready(f(*args))
-  times = []
-  for _ in range(3):
-    t = time.perf_counter()
-    jax.block_until_ready(f(*args))
-    times.append(time.perf_counter() - t)
-  return sorted(times)[1]
+REPS = 5
 
 
-def _scan(step):
-  """jit of a `lax.scan` of the batched `step` over the leading axis of the actions."""
-  return jax.jit(lambda s, a: jax.lax.scan(lambda s, x: (step(s, x), None), s, a)[0])
+def _median_seconds(fn, state) -> float:
+  timing, _ = measure(fn, first_carry(state, 0), REPS)
+  return timing.median_s
 
 
 def main(argv: list[str]) -> int:
@@ -48,19 +43,19 @@ def main(argv: list[str]) -> int:
   args = p.parse_args(argv)
   env = make_env(args.body, arena="full")
   n, t = args.num_envs, args.steps
-  state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), n))
-  actions = jax.random.uniform(jax.random.PRNGKey(1), (t, n, env.action_size), minval=-1.0,
-                               maxval=1.0)
-  physics = jax.vmap(lambda s, a: s.replace(data=env.physics_step(s.data, a, s.info.layout)))
-  seconds = {"a: walls physics": _median_seconds(_scan(physics), state, actions)}
+  reset = jax.jit(jax.vmap(env.reset))
+  state = lambda: reset(jax.random.split(jax.random.PRNGKey(0), n))
+  s = state()
+  seconds = {"a: walls physics": _median_seconds(
+      walls_physics_rollout(env, n, t), Physics(data=s.data, layout=s.info.layout))}
   default = env._start_needs_forward
   for label, forward in (("step, forward-dynamics start", True),
                          ("step, kinematics-only start", False)):
     env._start_needs_forward = forward
-    seconds[label] = _median_seconds(_scan(jax.vmap(env.step)), state, actions)
+    seconds[label] = _median_seconds(env_step_rollout(env, n, t), state())
   env._start_needs_forward = default
-  seconds["advance (no auto-reset)"] = _median_seconds(_scan(jax.vmap(env.advance)), state,
-                                                        actions)
+  advance = functools.partial(random_rollout, jax.vmap(env.advance), n, env.action_size, t)
+  seconds["advance (no auto-reset)"] = _median_seconds(advance, state())
   base = seconds["a: walls physics"]
   rows = {k: {"env_steps_per_s": n * t / v, "ratio_to_a": base / v} for k, v in seconds.items()}
   device = jax.devices()[0].device_kind
