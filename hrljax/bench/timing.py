@@ -13,6 +13,9 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import fcntl
+import json
+import os
+import sys
 import time
 import warnings
 from typing import Any, Callable, Iterator
@@ -20,6 +23,8 @@ from typing import Any, Callable, Iterator
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from hrljax.bench import profile
 
 
 @dataclasses.dataclass(frozen=True)
@@ -162,12 +167,28 @@ def measure(fn: Callable[[Any], tuple[Any, Any]], carry: Any, reps: int,
       carry = _call(compiled, carry)
       times.append(time.perf_counter() - t)
     if profile_dir is not None:
-      with jax.profiler.trace(profile_dir):
-        for i in range(2):
+      with jax.profiler.trace(profile_dir, create_perfetto_trace=True):
+        for i in range(_PROFILED_CALLS):
           with jax.profiler.StepTraceAnnotation(label, step_num=i):
             carry = _call(compiled, carry)
+      _write_scope_times(profile_dir, compiled)
   return Timing(compile_s=compile_s, times_s=tuple(times), memory=memory,
                 recompiled=recompiled), carry
+
+
+_PROFILED_CALLS = 2
+
+
+def _write_scope_times(profile_dir: str, compiled: jax.stages.Compiled) -> None:
+  """Writes the profiled calls' device time by our named scopes to `profile_dir`/scopes.json
+  and .txt (see `hrljax.bench.profile`) and logs the table."""
+  times = profile.scope_times(profile_dir, compiled.as_text(), _PROFILED_CALLS)
+  with open(os.path.join(profile_dir, "scopes.json"), "w") as f:
+    json.dump({"seconds_per_call": times}, f, indent=2)
+  table = profile.format_times(times)
+  with open(os.path.join(profile_dir, "scopes.txt"), "w") as f:
+    f.write(table + "\n")
+  print(f"device time by scope ({profile_dir}):\n{table}", file=sys.stderr, flush=True)
 
 
 def _call(compiled: jax.stages.Compiled, carry: Any) -> Any:

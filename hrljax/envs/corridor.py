@@ -194,7 +194,10 @@ class CorridorEnv:
     """`advance` without the observation: (data, reward, done, info) of the next state."""
     cfg = self.cfg
     x_before = state.data.xpos[self._torso, 0]
-    d = self._sync_kinematics(self.physics_step(state.data, action, state.info.layout))
+    with jax.named_scope("physics"):
+      d = self.physics_step(state.data, action, state.info.layout)
+    with jax.named_scope("kinematics"):
+      d = self._sync_kinematics(d)
     x_after = d.xpos[self._torso, 0]
     reward = cfg.forward_reward_weight * (x_after - x_before) / cfg.control_dt
     unstable = ~(jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel)))
@@ -244,7 +247,8 @@ class CorridorEnv:
     """Where `done`, a fresh episode's start data, layout and rng key replace `data` and
     `info`'s; elsewhere the rng key moves on. The auto-reset of `step` and `reset_done`."""
     rng, key = jax.random.split(info.rng)
-    fresh, layout, fresh_rng = self._fresh(key)
+    with jax.named_scope("auto_reset"):
+      fresh, layout, fresh_rng = self._fresh(key)
     data = jax.tree.map(lambda a, b: jnp.where(done, a, b), fresh, data)
     return data, info.replace(rng=jnp.where(done, fresh_rng, rng),
                               layout=jnp.where(done, layout, info.layout))
@@ -301,10 +305,15 @@ class CorridorEnv:
     parts = [d.qpos[self._angle_adr], d.qvel[self._vel_adr], d.sensordata]
     if self.walker.free_root:
       parts += [d.xpos[self._torso, 2:3], xmat[2, :]]
+    with jax.named_scope("rays"):
+      ray_dist = rays.cast_rays(self.mjx_model, d, self._ray_sites, self.ray_geomgroup,
+                                cfg.ray_max)
+    with jax.named_scope("minimap"):
+      view = minimap.minimap(self._pool_maps[layout], pos, cfg)
     obs = Obs(
-        rays=rays.cast_rays(self.mjx_model, d, self._ray_sites, self.ray_geomgroup, cfg.ray_max),
+        rays=ray_dist,
         proprio=jnp.concatenate(parts),
-        minimap=minimap.minimap(self._pool_maps[layout], pos, cfg),
+        minimap=view,
         pos=pos,
         heading=jnp.arctan2(xmat[1, 0], xmat[0, 0]))
     return jax.tree.map(lambda x: jnp.nan_to_num(x.astype(jnp.float32)), obs)

@@ -141,10 +141,12 @@ class Rollout:
 
   def _ll_step(self, ll: LevelParams, decision: Decision, deterministic: bool,
                env: State, key: jax.Array) -> tuple[State, LLStep]:
-    inp = self.ll_inputs(env, decision.subgoal)
-    raw, action, logp, value = self.low.act(ll, inp, key, deterministic)
+    with jax.named_scope("ll_act"):
+      inp = self.ll_inputs(env, decision.subgoal)
+      raw, action, logp, value = self.low.act(ll, inp, key, deterministic)
     active = ~env.done
-    stepped = _select(active, jax.vmap(self.env.advance)(env, action), env)
+    with jax.named_scope("env_step"):
+      stepped = _select(active, jax.vmap(self.env.advance)(env, action), env)
     guide = jax.vmap(guiding.guiding_reward, in_axes=(0, 0, 0, None, None))(
         stepped.obs.pos, decision.start_pos, decision.subgoal, self.cfg.k, self.cfg.guide_metric)
     info = stepped.info
@@ -166,8 +168,10 @@ class Rollout:
     hl_end = (self.high.value(hl, jax.vmap(networks.hl_input)(env.obs)) if hl is not None
               else jnp.zeros_like(ll_end))
     if restart:
-      env = self.restart(env)
-    decision = self.decide(hl, env, k_hl, deterministic)
+      with jax.named_scope("restart"):
+        env = self.restart(env)
+    with jax.named_scope("hl_act"):
+      decision = self.decide(hl, env, k_hl, deterministic)
     block = Block(ll=steps, decision=carry.decision, ll_value_end=ll_end, hl_value_end=hl_end)
     return Carry(env=env, decision=decision, rng=rng), block
 

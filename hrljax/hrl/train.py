@@ -163,13 +163,17 @@ class Trainer:
     cfg = self.cfg
     rng, k_ll, k_hl = jax.random.split(state.rng, 3)
     hl = state.hl.params if state.hl is not None else None
-    carry, blocks = self.rollout.run(hl, state.ll.params, state.carry, cfg.blocks_per_rollout)
+    with jax.named_scope("rollout"):
+      carry, blocks = self.rollout.run(hl, state.ll.params, state.carry,
+                                       cfg.blocks_per_rollout)
     ll_state, ll_terms = state.ll, _zero_terms()
     if not cfg.freeze_ll:
-      ll_state, ll_terms = self._update_ll(state.ll, blocks, carry, k_ll)
+      with jax.named_scope("ll_ppo"):
+        ll_state, ll_terms = self._update_ll(state.ll, blocks, carry, k_ll)
     hl_state, hl_terms = state.hl, _zero_terms()
     if state.hl is not None and not cfg.freeze_hl:
-      hl_state, hl_terms = self._update_hl(state.hl, blocks, carry, k_hl)
+      with jax.named_scope("hl_ppo"):
+        hl_state, hl_terms = self._update_hl(state.hl, blocks, carry, k_hl)
       if cfg.hl_warmup_updates:
         warm = state.update < cfg.hl_warmup_updates
         hl_state, hl_terms = jax.tree.map(lambda old, new: jnp.where(warm, old, new),

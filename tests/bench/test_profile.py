@@ -1,0 +1,62 @@
+"""Device time by named scope from a real profiler trace and the compiled HLO."""
+
+import jax
+import jax.numpy as jnp
+import pytest
+
+from hrljax.bench import profile
+
+_HLO = """HloModule jit_update, entry_computation_layout={()->f32[]}
+
+%body (p: f32[]) -> f32[] {
+  %p = f32[] parameter(0)
+  ROOT %fusion.3 = f32[] fusion(%p), kind=kLoop, calls=%fc, metadata={op_name="jit(update)/rollout/while/body/env_step/vmap(rays)/reduce_min" source_file="x.py"}
+}
+
+ENTRY %main () -> f32[] {
+  %while.1 = f32[] while(%c), condition=%cond, body=%body, metadata={op_name="jit(update)/rollout/while"}
+  %dot.2 = f32[8,8]{1,0} dot(%a, %b), lhs_contracting_dims={1}, metadata={op_name="jit(update)/transpose(jvp(ll_ppo))/dot_general"}
+  ROOT copy.4 = f32[] copy(%while.1), metadata={op_name="jit(update)/copy"}
+}
+"""
+
+
+def test_op_scopes_reads_the_chain_of_our_scopes_through_transformations():
+  scopes, containers = profile.op_scopes(_HLO)
+  assert scopes == {"fusion.3": "rollout/env_step/rays", "while.1": "rollout",
+                    "dot.2": "ll_ppo", "copy.4": ""}
+  assert containers == {"while.1"}
+
+
+def _profiled(tmp_path, n_big: int, n_small: int):
+  """A function whose `ll_ppo` scope does `n_big` matmuls and `rollout/rays` `n_small`."""
+  def f(x):
+    with jax.named_scope("rollout"):
+      y = jax.vmap(lambda r: jax.named_scope("rays")(lambda: jnp.tanh(r @ x))())(x)
+      for _ in range(n_small - 1):
+        y = jnp.tanh(y @ x)
+    with jax.named_scope("ll_ppo"):
+      for _ in range(n_big):
+        y = jnp.tanh(y @ x)
+    return y
+  x = jnp.full((384, 384), 1e-3)
+  compiled = jax.jit(f).lower(x).compile()
+  compiled(x).block_until_ready()
+  with jax.profiler.trace(str(tmp_path), create_perfetto_trace=True):
+    for _ in range(3):
+      compiled(x).block_until_ready()
+  return profile.scope_times(str(tmp_path), compiled.as_text(), calls=3)
+
+
+def test_scope_times_splits_a_real_trace_by_scope(tmp_path):
+  times = _profiled(tmp_path, n_big=12, n_small=1)
+  assert set(times) <= {"ll_ppo", "rollout/rays", "rollout", "(outside our scopes)"}
+  assert times["ll_ppo"] > 4 * times["rollout/rays"] > 0
+  assert list(times)[0] == "ll_ppo"
+  table = profile.format_times(times)
+  assert table.splitlines()[1].startswith("ll_ppo") and "total" in table.splitlines()[-1]
+
+
+def test_scope_times_needs_a_perfetto_trace(tmp_path):
+  with pytest.raises(FileNotFoundError, match="perfetto_trace"):
+    profile.scope_times(str(tmp_path), _HLO, calls=1)
