@@ -1,17 +1,19 @@
 #!/usr/bin/env bash
 # The GPU transfer study of issue 4, in stages that each fit one 10-minute command:
-#   ball  train the ball source, then (4 processes at once) damaged-ball from scratch and
+#   ball  train the ball source, then (5 processes at once) damaged-ball from scratch and
 #         ball -> damaged-ball with frozen HL + fresh LL, frozen HL + finetuned LL, finetuned
-#         HL + finetuned LL
+#         HL + finetuned LL, finetuned HL + fresh LL
 #   ant   ant from scratch (also the source of `legs`) and ball -> ant with frozen and with
 #         finetuned HL (needs the ball stage's source)
 #   legs  ant-1leg (LEGS="3legs 2legs 1leg" for all) from scratch and ant -> ant-<n> with a
 #         frozen HL (needs the ant stage's scratch run as source)
 # Every run of a destination uses the same seed and the same env-step budget as its scratch
 # run. Settings (environment variables): SEED (0), BALL_STEPS (12M), ANT_STEPS (60M), LEGS
-# ("1leg"), ANT_HL_FINETUNE (1: also ball -> ant with a finetuned HL; 0 leaves it out),
+# ("1leg"), ANT_TRANSFER (1: the ant stage also runs ball -> ant; 0: ant from scratch only),
+# ANT_HL_FINETUNE (1: also ball -> ant with a finetuned HL; 0 leaves it out),
 # EVAL_EVERY (10 updates), CKPT_EVERY (25), CALL_BUDGET_S (560), ROOT (runs/gpu-transfer), MEM
-# (0.15 of the GPU's memory per process). Recorded (results/gpu/transfer-*): `ball`, then
+# (0.15 of the GPU's memory per process), TAG ("" : appended to the tarballs' names, so that
+# several invocations in one call, e.g. one per seed and ROOT, do not overwrite each other's). Recorded (results/gpu/transfer-*): `ball`, then
 # `ANT_HL_FINETUNE=0 ANT_STEPS=70000000 CALL_BUDGET_S=555 ... ball ant` (which finished the
 # three ball-stage runs the first call's budget had stopped, then ran the ant stage until the
 # budget stopped it). Run from the repo root on the GPU machine after the wheel prelude, with $OUT set:
@@ -63,7 +65,7 @@ go() {
 pack() {
   local stage=$1
   shift
-  tar czf "$OUT/transfer-$stage.tgz" --exclude=checkpoints --exclude=tensorboard -C "$ROOT" "$@"
+  tar czf "$OUT/transfer-$stage${TAG:-}.tgz" --exclude=checkpoints --exclude=tensorboard -C "$ROOT" "$@"
 }
 
 # pack_source BODY NAME: run ROOT/NAME with its newest checkpoint only, into source-BODY.tgz.
@@ -75,7 +77,7 @@ pack_source() {
   mkdir -p "$tmp/$2/checkpoints"
   find "$run" -maxdepth 1 -type f -exec cp {} "$tmp/$2/" \;
   cp -r "$run/checkpoints/$newest" "$tmp/$2/checkpoints/"
-  tar czf "$OUT/source-$1.tgz" -C "$tmp" "$2"
+  tar czf "$OUT/source-$1${TAG:-}.tgz" -C "$tmp" "$2"
   rm -rf "$tmp"
 }
 
@@ -88,6 +90,8 @@ stage_ball() {
     --total-steps "$BALL_STEPS" &
   go hrljax.transfer $d/hl-finetune-ll-finetune "${src[@]}" --hl finetune --ll finetune \
     --total-steps "$BALL_STEPS" &
+  go hrljax.transfer $d/hl-finetune-ll-fresh "${src[@]}" --hl finetune --ll fresh \
+    --total-steps "$BALL_STEPS" &
   wait
   pack ball sources/ball $d
   pack_source ball sources/ball
@@ -96,9 +100,11 @@ stage_ball() {
 stage_ant() {
   local src=(--src ball --dst ant --ckpt "$ROOT/sources/ball")
   go hrljax.train ant/scratch --body ant --total-steps "$ANT_STEPS" &
-  go hrljax.transfer ant/from-ball-hl-frozen "${src[@]}" --total-steps "$ANT_STEPS" &
-  [[ ${ANT_HL_FINETUNE:-1} == 1 ]] && go hrljax.transfer ant/from-ball-hl-finetune "${src[@]}" \
-    --hl finetune --total-steps "$ANT_STEPS" &
+  if [[ ${ANT_TRANSFER:-1} == 1 ]]; then
+    go hrljax.transfer ant/from-ball-hl-frozen "${src[@]}" --total-steps "$ANT_STEPS" &
+    [[ ${ANT_HL_FINETUNE:-1} == 1 ]] && go hrljax.transfer ant/from-ball-hl-finetune \
+      "${src[@]}" --hl finetune --total-steps "$ANT_STEPS" &
+  fi
   wait
   pack ant ant
   pack_source ant ant/scratch
