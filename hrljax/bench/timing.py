@@ -171,7 +171,7 @@ def measure(fn: Callable[[Any], tuple[Any, Any]], carry: Any, reps: int,
         for i in range(_PROFILED_CALLS):
           with jax.profiler.StepTraceAnnotation(label, step_num=i):
             carry = _call(compiled, carry)
-      _write_scope_times(profile_dir, compiled)
+      _write_scope_times(profile_dir, compiled, float(np.median(times)))
   return Timing(compile_s=compile_s, times_s=tuple(times), memory=memory,
                 recompiled=recompiled), carry
 
@@ -179,13 +179,24 @@ def measure(fn: Callable[[Any], tuple[Any, Any]], carry: Any, reps: int,
 _PROFILED_CALLS = 2
 
 
-def _write_scope_times(profile_dir: str, compiled: jax.stages.Compiled) -> None:
+def _write_scope_times(profile_dir: str, compiled: jax.stages.Compiled,
+                       wall_s: float) -> None:
   """Writes the profiled calls' device time by our named scopes to `profile_dir`/scopes.json
-  and .txt (see `hrljax.bench.profile`) and logs the table."""
+  and .txt (see `hrljax.bench.profile`), with the share of the timed calls' median wall time
+  `wall_s` that the attributed kernels cover, and logs the table."""
   times = profile.scope_times(profile_dir, compiled.as_text(), _PROFILED_CALLS)
+  covered = sum(times.values()) / wall_s
   with open(os.path.join(profile_dir, "scopes.json"), "w") as f:
-    json.dump({"seconds_per_call": times}, f, indent=2)
-  table = profile.format_times(times)
+    json.dump({"seconds_per_call": times, "wall_s_per_call": wall_s, "coverage": covered}, f,
+              indent=2)
+  table = (profile.format_times(times) + f"\nattributed {covered:.0%} of the "
+           f"{wall_s * 1e3:.1f} ms wall time per timed call")
+  if jax.default_backend() == "cpu":
+    table += " (CPU: ops overlap on threads and tracing slows them, so this can exceed 100%)"
+  elif covered < 0.5:
+    table += ("\n(on a GPU, kernels run inside XLA command buffers may carry no HLO op "
+              "(openxla/xprof#3070): profile in a process started with "
+              "XLA_FLAGS=--xla_gpu_enable_command_buffer= to attribute them)")
   with open(os.path.join(profile_dir, "scopes.txt"), "w") as f:
     f.write(table + "\n")
   print(f"device time by scope ({profile_dir}):\n{table}", file=sys.stderr, flush=True)

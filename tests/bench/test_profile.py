@@ -1,10 +1,13 @@
 """Device time by named scope from a real profiler trace and the compiled HLO."""
 
+import json
+
 import jax
 import jax.numpy as jnp
 import pytest
 
 from hrljax.bench import profile
+from hrljax.bench.timing import measure
 
 _HLO = """HloModule jit_update, entry_computation_layout={()->f32[]}
 
@@ -60,3 +63,17 @@ def test_scope_times_splits_a_real_trace_by_scope(tmp_path):
 def test_scope_times_needs_a_perfetto_trace(tmp_path):
   with pytest.raises(FileNotFoundError, match="perfetto_trace"):
     profile.scope_times(str(tmp_path), _HLO, calls=1)
+
+
+def test_measure_with_a_profile_writes_the_scope_table(tmp_path):
+  def step(x):
+    with jax.named_scope("ll_ppo"):
+      return jnp.tanh(x @ x), None
+
+  timing, _ = measure(step, jnp.full((256, 256), 1e-3), reps=2, profile_dir=str(tmp_path))
+  saved = json.loads((tmp_path / "scopes.json").read_text())
+  assert saved["seconds_per_call"]["ll_ppo"] > 0
+  assert saved["wall_s_per_call"] == pytest.approx(timing.median_s)
+  assert saved["coverage"] == pytest.approx(sum(saved["seconds_per_call"].values())
+                                            / timing.median_s)
+  assert "attributed" in (tmp_path / "scopes.txt").read_text()
