@@ -6,6 +6,11 @@ gives each instruction the name stack it was traced under (`metadata={op_name=..
 holds our `jax.named_scope`s (`rollout`, `env_step`, `physics`, `rays`, `ll_ppo`, ...). Summing
 the kernels' durations by the chain of our scope names in their op_name answers "where does the
 time go" without TensorBoard.
+
+On a GPU, kernels that XLA runs inside a command buffer may come without an HLO op and are then
+left out (an H100 profile attributed 7-12% of a call so); `hrljax.bench.timing` reports the
+share of the call the table covers, and `experiments/gpu_profile.sh` profiles with command
+buffers off.
 """
 
 from __future__ import annotations
