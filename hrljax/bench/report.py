@@ -59,14 +59,19 @@ class Ratio:
     target: the ratio and its minimum.
     num_envs: parallel envs.
     value: num's env steps/s over den's.
-    applies: whether the target applies here (a GPU at `TARGET_MIN_ENVS` envs or more, a body
-      the target is set for).
+    info_only: why the ratio is information here rather than a target ("" where the target
+      applies: one GPU at `TARGET_MIN_ENVS` envs or more, a body the target is set for).
   """
 
   target: Target
   num_envs: int
   value: float
-  applies: bool
+  info_only: str = ""
+
+  @property
+  def applies(self) -> bool:
+    """Whether the target applies here."""
+    return not self.info_only
 
   @property
   def passed(self) -> bool:
@@ -99,6 +104,15 @@ class Meta:
   notes: tuple[str, ...] = ()
 
 
+def _info_only(t: Target, num_envs: int, backend: str, body: str) -> str:
+  """Why target `t` is information only for this run ("" where it applies)."""
+  if not body.startswith(t.body_prefix):
+    return f"target is for {t.body_prefix} bodies"
+  if backend != "gpu" or num_envs < TARGET_MIN_ENVS:
+    return f"target is for one GPU at >= {TARGET_MIN_ENVS} envs"
+  return ""
+
+
 def compute_ratios(results: list[Result], backend: str, body: str) -> list[Ratio]:
   """Every target ratio whose two parts were measured at the same number of envs."""
   sps = {(r.part, r.num_envs): r.env_steps_per_s for r in results
@@ -108,8 +122,7 @@ def compute_ratios(results: list[Result], backend: str, body: str) -> list[Ratio
     for t in TARGETS:
       if (t.num, n) in sps and (t.den, n) in sps:
         out.append(Ratio(target=t, num_envs=n, value=sps[(t.num, n)] / sps[(t.den, n)],
-                         applies=(backend == "gpu" and n >= TARGET_MIN_ENVS
-                                  and body.startswith(t.body_prefix))))
+                         info_only=_info_only(t, n, backend, body)))
   return out
 
 
@@ -182,10 +195,8 @@ def markdown(meta: Meta, results: list[Result]) -> str:
     lines += ["", "| envs | ratio | value | target | result |", "|---:|---|---:|---:|---|"]
     for r in ratios:
       verdict = "PASS" if r.passed else "MISS"
-      if not r.applies and not meta.body.startswith(r.target.body_prefix):
-        verdict += f" (info: target is for {r.target.body_prefix} bodies)"
-      elif not r.applies:
-        verdict += f" (info: target is for one GPU at >= {TARGET_MIN_ENVS} envs)"
+      if r.info_only:
+        verdict += f" (info: {r.info_only})"
       lines.append(f"| {r.num_envs} | {_ratio_label(r.target)} | {r.value:.2f} "
                    f"| >= {r.target.minimum:g} | {verdict} |")
   notes = list(meta.notes) + [f"{PART_LABELS[r.part]} at {r.num_envs} envs: {r.note}"
