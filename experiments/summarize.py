@@ -76,22 +76,20 @@ def main(argv: list[str]) -> int:
              "final_success": pts[-1][1], "final_return": pts[-1][2],
              "steps_to_50": first_reaching(pts, 0.5), "steps_to_90": first_reaching(pts, 0.9),
              "source": src, "curve": pts}
-    compare = {"success": "-", "return": "-", "half": "-"}
     if base is not None and d != args.baseline:
       entry["success_at_least_baseline_everywhere"] = at_least_everywhere(pts, base, 1)
       entry["return_at_least_baseline_everywhere"] = at_least_everywhere(pts, base, 2)
       entry["half_the_baseline_steps_to_50"] = half_the_steps(
           entry["steps_to_50"], first_reaching(base, 0.5))
-      compare = {"success": entry["success_at_least_baseline_everywhere"],
-                 "return": entry["return_at_least_baseline_everywhere"],
-                 "half": entry["half_the_baseline_steps_to_50"]}
     data[d] = entry
     fmt = lambda s: "never" if s is None else f"{s:,}"
     rows.append(f"| {d} | {cfg.body} | {cfg.agent} | {src['hl'] if src else '-'} | "
                 f"{src['ll'] if src else '-'} | {summary['env_steps']:,} | "
                 f"{fmt(entry['steps_to_50'])} | {fmt(entry['steps_to_90'])} | "
                 f"{100 * entry['final_success']:.0f}% | {entry['final_return']:.1f} | "
-                f"{compare['success']} | {compare['return']} | {compare['half']} |")
+                f"{entry.get('success_at_least_baseline_everywhere', '-')} | "
+                f"{entry.get('return_at_least_baseline_everywhere', '-')} | "
+                f"{entry.get('half_the_baseline_steps_to_50', '-')} |")
   device = next(iter(data.values()))["device"]
   lines = [f"# {os.path.basename(args.out)} ({device})", "",
            f"Runs under `{args.root}`; held-out success and return from each run's "
