@@ -2,6 +2,7 @@
 
 import json
 import os
+import shutil
 
 import jax
 import numpy as np
@@ -91,7 +92,6 @@ def test_load_policy_acts_like_the_checkpoint(source_run):
 def test_refuses_to_restart_a_run_whose_checkpoints_are_gone(tmp_path, source_run):
   """A run folder copied without its checkpoints (as results/ keeps them) is not silently
   trained over from update 0: the loop refuses before compiling, and its metrics stay."""
-  import shutil
   copy = str(tmp_path / "copied")
   shutil.copytree(source_run, copy, ignore=shutil.ignore_patterns(loop.CHECKPOINT_DIR))
   before = open(os.path.join(copy, "metrics.jsonl")).read()
