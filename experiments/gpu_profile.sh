@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Where the time of (b) and (c) goes on the GPU: one benchmark process per body (BODIES, default
-# "ball ant"), one after another, at NUM_ENVS (4096) envs, parts b and c, each with --profile.
+# "ball ant"), one after another, at NUM_ENVS (4096) envs, PARTS ("b c"), each with --profile.
 # They run with XLA's GPU command buffers off (XLA_FLAGS=--xla_gpu_enable_command_buffer=):
 # with them on, the trace's kernels carry no HLO op and the table by named scope covered only
 # 7-12% of a call (results/bench-h100-2026-12-14.md). Command buffers change the speed, so the
@@ -21,11 +21,11 @@ fi
 status=0
 for body in ${BODIES:-ball ant}; do
   dir=$(mktemp -d)
-  "$PY" -m hrljax.bench --body "$body" --num-envs "${NUM_ENVS:-4096}" --parts b c --reps 2 \
+  "$PY" -m hrljax.bench --body "$body" --num-envs "${NUM_ENVS:-4096}" --parts ${PARTS:-b c} --reps 2 \
     --profile "$dir/profile" --out "$dir/bench-$body" 2>&1 >/dev/null \
     | grep --line-buffered -v '^ *$' | sed -u "s/^/[$body] /" || status=1
   find "$dir" \( -name '*.pb' -o -name '*.json.gz' \) -delete
-  tar czf "$OUT/profile-$body.tgz" -C "$dir" .
+  tar czf "$OUT/profile-$body${TAG:-}.tgz" -C "$dir" .
   rm -rf "$dir"
 done
 exit $status

@@ -35,8 +35,10 @@ SOURCE_FILE = "source.json"
 SUMMARY_FILE = "summary.json"
 CHECKPOINT_DIR = "checkpoints"
 
-RESUMABLE_CHANGES = ("total_steps",)
-"""Config fields a resumed run may change (to train longer)."""
+RESUMABLE_CHANGES = ("total_steps", "eval_every")
+"""Config fields a resumed run may change: to train longer, or to evaluate more or less often.
+The traced functions read neither, and evaluation draws its own keys, so no training step
+changes (`checkpoint_every` is not one of them: saving restarts the episodes)."""
 
 
 def default_run_dir(cfg: TrainConfig, root: str = "runs", tag: str = "") -> str:
@@ -108,8 +110,8 @@ def _compiled(cfg: TrainConfig) -> Compiled:
 
 def compiled(cfg: TrainConfig) -> Compiled:
   """The trainer and jitted functions of `cfg`, shared by every run in this process whose
-  config differs at most in `total_steps` (which the traced functions never read)."""
-  return _compiled(dataclasses.replace(cfg, total_steps=1))
+  config differs at most in `RESUMABLE_CHANGES` (which the traced functions never read)."""
+  return _compiled(dataclasses.replace(cfg, total_steps=1, eval_every=1))
 
 
 def _checkpoint_of(state: TrainState) -> checkpoint.Checkpoint:

@@ -43,20 +43,22 @@ def test_run_directory_holds_everything(source_run):
 
 
 def test_resume_continues_exactly(tmp_path, source_run):
-  """Two updates, stop, resume for two more == four updates in one go."""
+  """Two updates, stop, resume for two more (evaluating half as often) == four updates in one
+  go."""
   cfg4 = tiny_config(total_steps=320)
   straight = str(tmp_path / "straight")
   loop.train(cfg4, straight, log=lambda *_: None)
   split = str(tmp_path / "split")
   loop.train(tiny_config(), split, log=lambda *_: None)
   messages = []
-  loop.train(cfg4, split, log=messages.append)
+  loop.train(tiny_config(total_steps=320, eval_every=2), split, log=messages.append)
   assert any("resuming" in m for m in messages)
   a, b = _restore(straight, cfg4), _restore(split, cfg4)
   assert int(a.update) == int(b.update) == 4
   assert _leaves_equal(a, b)
   updates = [r["update"] for r in metrics.read(split) if r["kind"] == "train"]
   assert updates == [1, 2, 3, 4]
+  assert [r["update"] for r in metrics.read(split) if r["kind"] == "eval"] == [0, 1, 2, 4]
 
 
 def test_resume_refuses_another_config(source_run):
