@@ -154,13 +154,15 @@ def train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None = None,
     hl: initial HL parameters and normaliser (transfer); ignored on resume.
     ll: initial LL parameters and normaliser (transfer); ignored on resume.
     source: what `hl`/`ll` came from, written to `source.json` (transfer).
-    time_budget_s: stop (evaluated and checkpointed, resumable) after about this many seconds
-      of wall time, e.g. to fit a command limit.
+    time_budget_s: stop (evaluated and checkpointed, resumable) after the first update that
+      ends this many seconds after the call, setup and compiles included, e.g. to fit a
+      command limit.
     log: where one-line messages go.
 
   Returns:
     The run's summary (also written to `summary.json`).
   """
+  t_start = time.time()
   resumed = prepare_run_dir(run_dir, cfg, source)
   ckpt_dir = os.path.join(run_dir, CHECKPOINT_DIR)
   saved_update = checkpoint.latest_update(ckpt_dir) if resumed else None
@@ -187,7 +189,6 @@ def train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None = None,
                          f"{cfg.agent}-{cfg.body}")
   window, last_eval = _Window(), {}
   train_time, first_call_end = 0.0, None
-  t_start = time.time()
 
   def run_eval(u: int) -> dict[str, float]:
     hl_p = state.hl.params if state.hl is not None else None
