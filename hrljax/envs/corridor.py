@@ -123,6 +123,7 @@ class CorridorEnv:
     self.mj_model = build_model(cfg, walker)
     self.mjx_model = mjx.put_model(self.mj_model, impl="jax")
     self.ray_geomgroup = ray_geomgroup()
+    self._ray_caster = rays.make_caster(self.mj_model, self.ray_geomgroup)
     m = self.mj_model
     self._ray_sites = _ids(m, mujoco.mjtObj.mjOBJ_SITE, [f"ray_{i:02d}" for i in range(cfg.n_rays)])
     self._torso = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "torso")
@@ -306,8 +307,7 @@ class CorridorEnv:
     if self.walker.free_root:
       parts += [d.xpos[self._torso, 2:3], xmat[2, :]]
     with jax.named_scope("rays"):
-      ray_dist = rays.cast_rays(self.mjx_model, d, self._ray_sites, self.ray_geomgroup,
-                                cfg.ray_max)
+      ray_dist = rays.cast_rays(self._ray_caster, d, self._ray_sites, cfg.ray_max)
     with jax.named_scope("minimap"):
       view = minimap.minimap(self._pool_maps[layout], pos, cfg)
     obs = Obs(

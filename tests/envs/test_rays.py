@@ -1,14 +1,18 @@
-"""Rays: the MJX casts in `state.obs.rays` against C MuJoCo's `mj_ray`, and the fan's geometry."""
+"""Rays: the caster on hand-computed cases and against `mjx.ray`, the casts in `state.obs.rays`
+against C MuJoCo's `mj_ray`, and the fan's geometry."""
 
 from __future__ import annotations
 
 import math
 
+import jax
+import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
+from mujoco import mjx
 
-from hrljax.envs import BODIES
+from hrljax.envs import BODIES, rays
 from .rollouts import N_ENVS, N_STEPS
 
 TOL = 1e-4
@@ -17,6 +21,27 @@ PROBE = 1e-6
 """Shift (metres) and tilt (radians) of the probes that tell a grazing ray."""
 TIMES = (0, 10, 50, 120, N_STEPS)
 """Rollout steps whose states are compared (0 is the reset state)."""
+MJX_TOL = 1e-5
+"""Largest allowed difference between our caster's and `mjx.ray`'s readings, metres."""
+TINY_XML = """
+<mujoco>
+  <asset><material name="clear" rgba="1 1 1 0"/></asset>
+  <worldbody>
+    <geom name="floor" type="plane" size="5 5 0.1"/>
+    <geom name="box" type="box" pos="3 0 1" size="0.5 1 1"/>
+    <geom name="hidden" type="sphere" pos="1 0 1" size="0.1" rgba="0 0 0 0"/>
+    <geom name="glass" type="box" pos="1.5 0 1" size="0.1 0.1 0.1" material="clear"/>
+    <geom name="other_group" type="capsule" pos="2 0 1" size="0.1 0.1" group="2"/>
+    <site name="ahead" pos="0 0 1" zaxis="1 0 0"/>
+    <site name="up" pos="0 0 1" zaxis="0 0 1"/>
+    <site name="slant_down" pos="0 0 1" zaxis="0 -0.6 -0.8"/>
+  </worldbody>
+</mujoco>"""
+"""A floor (10 m x 10 m, top at z = 0) and a box over x in [2.5, 3.5], y in [-1, 1], z in [0, 2],
+seen by the rays; on the way from the origin to the box an invisible sphere, a box of invisible
+material and a capsule of group 2, none of them seen; three sites at (0, 0, 1)."""
+GROUP_0 = (1, 0, 0, 0, 0, 0)
+"""Geom-group mask of the tiny model's rays."""
 
 
 def c_reading(m: mujoco.MjModel, d: mujoco.MjData, pnt: np.ndarray, vec: np.ndarray,
@@ -62,6 +87,93 @@ def site_ids(env) -> np.ndarray:
   """(n_rays,) ids of the sites ray_00, ray_01, ..."""
   return np.array([mujoco.mj_name2id(env.mj_model, mujoco.mjtObj.mjOBJ_SITE, f"ray_{k:02d}")
                    for k in range(env.cfg.n_rays)])
+
+
+def tiny() -> tuple[mujoco.MjModel, mjx.Data]:
+  """The tiny model and its MJX data after kinematics."""
+  m = mujoco.MjModel.from_xml_string(TINY_XML)
+  d = mujoco.MjData(m)
+  mujoco.mj_kinematics(m, d)
+  return m, mjx.put_data(m, d, impl="jax")
+
+
+def test_caster_keeps_the_seen_geoms_by_type():
+  """Of the tiny model the caster keeps the floor as a plane and the box as a box; the unseen
+  sphere and capsule, of types it does not support, raise nothing. No static geoms or an
+  excluded world body leave nothing."""
+  m, _ = tiny()
+  geom = lambda name: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name)
+  caster = rays.make_caster(m, GROUP_0)
+  np.testing.assert_array_equal(caster.planes.ids, [geom("floor")])
+  np.testing.assert_array_equal(caster.boxes.ids, [geom("box")])
+  np.testing.assert_allclose(caster.boxes.size, [[0.5, 1.0, 1.0]])
+  assert rays.seen_geoms(m, GROUP_0, flg_static=False).size == 0
+  assert rays.seen_geoms(m, GROUP_0, bodyexclude=0).size == 0
+
+
+@pytest.mark.parametrize("jit", [False, True])
+@pytest.mark.parametrize("pnt, vec, expected", [
+    ((0, 0, 1), (1, 0, 0), 2.5),  # straight at the box's near face, past the unseen geoms
+    ((3, 0, 1), (1, 0, 0), 0.5),  # from the box's centre to its +x face
+    ((3, 0, 1), (0, 0.6, 0.8), 1.25),  # from inside, out through the top before the side
+    ((0, 1.5, 1), (1, 0, 0), math.inf),  # parallel to the box's +y face, beside it
+    ((0, 0, 1), (0, 0, 1), math.inf),  # away from the floor
+    ((0, 0, 1), (0, 0, -1), 1.0),  # straight down onto the floor
+    ((4, -4, 1), (0.6, 0, -0.8), 1.25),  # slanting down onto the floor at x = 4.75
+    ((4.5, -4.5, 1), (0.6, 0, -0.8), math.inf),  # would meet the plane at x = 5.25, off the floor
+    ((0, 0, -1), (0, 0, 1), math.inf),  # up at the floor's back face
+])
+def test_ray_distance_hand_computed(pnt, vec, expected, jit):
+  """`ray_distance` on the tiny model: hits at hand-computed distances, misses read inf."""
+  m, d = tiny()
+  caster = rays.make_caster(m, GROUP_0)
+  fn = lambda p, v: rays.ray_distance(caster, d, p, v)
+  fn = jax.jit(fn) if jit else fn
+  dist = fn(jnp.array(pnt, jnp.float32), jnp.array(vec, jnp.float32))
+  np.testing.assert_allclose(dist, expected, rtol=1e-6)
+
+
+@pytest.mark.parametrize("ray_max, expected", [(3.0, [2.5, 3.0, 1.25]), (2.0, [2.0, 2.0, 1.25])])
+def test_cast_rays_reads_along_site_z_clipped_to_ray_max(ray_max, expected):
+  """From sites ahead, up and slant_down, `cast_rays` reads the box, nothing and the floor; a
+  miss and a hit beyond `ray_max` read `ray_max`."""
+  m, d = tiny()
+  sites = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, n)
+                    for n in ("ahead", "up", "slant_down")])
+  dist = rays.cast_rays(rays.make_caster(m, GROUP_0), d, sites, ray_max)
+  np.testing.assert_allclose(dist, expected, rtol=1e-6)
+
+
+def test_caster_refuses_unsupported_seen_geom():
+  """A visible sphere in the rays' group cannot be cast against: the error names it."""
+  m = mujoco.MjModel.from_xml_string(
+      '<mujoco><worldbody><geom name="floor" type="plane" size="1 1 0.1"/>'
+      '<geom name="ball" type="sphere" size="0.1" pos="0 0 1"/></worldbody></mujoco>')
+  with pytest.raises(ValueError, match="'ball' of type mjGEOM_SPHERE"):
+    rays.make_caster(m, GROUP_0)
+
+
+def mjx_readings(env, data: mjx.Data) -> jax.Array:
+  """(n_rays,) readings of one env's rays by `mjx.ray` with the env's geom groups."""
+  sites = site_ids(env)
+  pnt, vec = data.site_xpos[sites], data.site_xmat[sites][:, :, 2]
+  ray = lambda p, v: mjx.ray(env.mjx_model, data, p, v, env.ray_geomgroup)[0]
+  dist = jax.vmap(ray)(pnt, vec)
+  return jnp.where(dist < 0.0, env.cfg.ray_max, jnp.minimum(dist, env.cfg.ray_max))
+
+
+@pytest.mark.parametrize("body", ["ant", "ball"])
+def test_caster_matches_mjx_ray(bodies, body):
+  """On the rollout's states of TIMES, our caster reads what `mjx.ray` reads within MJX_TOL."""
+  roll = bodies.rollout(body)
+  env = roll.env
+  flat = lambda x: x[list(TIMES)].reshape(len(TIMES) * N_ENVS, *x.shape[2:])
+  data = jax.tree.map(flat, roll.states.data)
+  caster, sites = rays.make_caster(env.mj_model, env.ray_geomgroup), site_ids(env)
+  ours = jax.jit(jax.vmap(lambda d: rays.cast_rays(caster, d, sites, env.cfg.ray_max)))(data)
+  theirs = jax.jit(jax.vmap(lambda d: mjx_readings(env, d)))(data)
+  assert np.mean(np.asarray(theirs) < env.cfg.ray_max) > 0.5
+  np.testing.assert_allclose(ours, theirs, atol=MJX_TOL, rtol=0)
 
 
 @pytest.mark.parametrize("body", BODIES)
