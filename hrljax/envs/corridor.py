@@ -83,6 +83,15 @@ class State:
   info: EnvInfo
 
 
+STATE_FIELDS = ("time", "qpos", "qvel", "act", "history", "qacc_warmstart", "plugin_state",
+                "ctrl", "qfrc_applied", "xfrc_applied", "eq_active", "mocap_pos", "mocap_quat",
+                "userdata", "sensordata")
+"""The `mjx.Data` fields that carry an env from one step to the next: MuJoCo's full physics
+state, the solver's warm start, and the sensor readings (those of the acceleration stage are
+not recomputed by the kinematics). Every other field is derived: `mjx.step` recomputes it, and
+`CorridorEnv` recomputes the positions and velocities it observes (`_sync_kinematics`)."""
+
+
 def _start_needs_forward(m: mujoco.MjModel) -> bool:
   """Whether a start state needs a full `mjx.forward` for its observation.
 
@@ -101,6 +110,43 @@ def _start_needs_forward(m: mujoco.MjModel) -> bool:
 
 def _ids(m: mujoco.MjModel, kind: mujoco.mjtObj, names) -> np.ndarray:
   return np.array([mujoco.mj_name2id(m, kind, n) for n in names], dtype=np.int32)
+
+
+@struct.dataclass
+class RootPose:
+  """Where the torso is, read from qpos alone.
+
+  Attributes:
+    pos: (3,) world position of the torso's frame, metres.
+    up_z: () z component of the torso's up axis (the xmat entry [2, 2]).
+  """
+
+  pos: jax.Array
+  up_z: jax.Array
+
+
+def _root_joints(m: mujoco.MjModel, torso: int) -> tuple[int | None, np.ndarray]:
+  """The torso's free joint qpos address (None if it has none) and its slide joints' qpos
+  addresses, after checking that qpos alone gives its pose: it hangs from the world with an
+  unrotated frame, and its joints are one free joint or slides followed by hinges about z.
+
+  Raises:
+    ValueError: for any other torso.
+  """
+  joints = [j for j in range(m.njnt) if m.jnt_bodyid[j] == torso]
+  types = [m.jnt_type[j] for j in joints]
+  free, hinge, slide = mujoco.mjtJoint.mjJNT_FREE, mujoco.mjtJoint.mjJNT_HINGE, \
+      mujoco.mjtJoint.mjJNT_SLIDE
+  if m.body_parentid[torso] != 0 or not np.allclose(m.body_quat[torso], [1, 0, 0, 0]):
+    raise ValueError("the torso must hang from the world body, unrotated")
+  if types == [free]:
+    return int(m.jnt_qposadr[joints[0]]), np.zeros(0, np.int32)
+  n_slide = sum(t == slide for t in types)
+  yaw_only = all(t == hinge and np.allclose(m.jnt_axis[j], [0, 0, 1])
+                 for j, t in zip(joints[n_slide:], types[n_slide:]))
+  if free in types or not yaw_only or any(t != slide for t in types[:n_slide]):
+    raise ValueError("the torso's joints must be one free joint, or slides then yaw hinges")
+  return None, m.jnt_qposadr[np.array(joints[:n_slide], np.int32)]
 
 
 class CorridorEnv:
@@ -126,6 +172,9 @@ class CorridorEnv:
     m = self.mj_model
     self._ray_sites = _ids(m, mujoco.mjtObj.mjOBJ_SITE, [f"ray_{i:02d}" for i in range(cfg.n_rays)])
     self._torso = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "torso")
+    self._free_adr, self._slide_adr = _root_joints(m, self._torso)
+    self._slide_axes = m.jnt_axis[[int(np.nonzero(m.jnt_qposadr == a)[0][0])
+                                   for a in self._slide_adr]].reshape(-1, 3)
     joints = _ids(m, mujoco.mjtObj.mjOBJ_JOINT, walker.angle_joints)
     self._angle_adr = m.jnt_qposadr[joints] if len(joints) else np.zeros(0, np.int32)
     joints = _ids(m, mujoco.mjtObj.mjOBJ_JOINT, walker.velocity_joints)
@@ -157,6 +206,7 @@ class CorridorEnv:
   def reset(self, key: jax.Array) -> State:
     """Starts an episode on a layout drawn from the pool by `key`, at a noisy start pose."""
     data, layout, rng = self._fresh(key)
+    data = self._sync_kinematics(data)
     zero = jnp.zeros((), bool)
     info = EnvInfo(rng=rng, layout=layout, step=jnp.zeros((), jnp.int32), terminated=zero,
                    truncated=zero, success=zero, episode_return=jnp.zeros(()))
@@ -167,12 +217,15 @@ class CorridorEnv:
     """`advance`, then auto-reset: a finished episode's state comes back with the next
     episode's data and observation, and the finishing step's reward, flags and return.
 
-    Equal to `reset_done(advance(state, action))`, but observes once, of the data kept (the
-    rays and minimap of the finished episode's last state and of the unused fresh start are
-    never computed).
+    Equal to `reset_done(advance(state, action))`, but runs the kinematics and observes once,
+    of the data kept: the reward and flags read the torso's pose from qpos, a finished
+    episode's state fields are swapped for the fresh start's, and then the kinematics of
+    whichever state is kept are computed.
     """
     d, reward, done, info = self._transition(state, action)
     d, info = self._swap_in_fresh(done, d, info)
+    with jax.named_scope("kinematics"):
+      d = self._sync_kinematics(d)
     return State(data=d, obs=self._observe(d, info.layout), reward=reward, done=done, info=info)
 
   def advance(self, state: State, action: jax.Array) -> State:
@@ -187,22 +240,24 @@ class CorridorEnv:
       The next state; `reward` is the forward velocity along x times the reward weight.
     """
     d, reward, done, info = self._transition(state, action)
+    with jax.named_scope("kinematics"):
+      d = self._sync_kinematics(d)
     return State(data=d, obs=self._observe(d, state.info.layout), reward=reward, done=done,
                  info=info)
 
   def _transition(self, state: State, action: jax.Array):
-    """`advance` without the observation: (data, reward, done, info) of the next state."""
+    """`advance` without the kinematics and the observation: (data, reward, done, info) of the
+    next state; reward and flags read the torso's pose from qpos."""
     cfg = self.cfg
-    x_before = state.data.xpos[self._torso, 0]
+    x_before = self.root_pose(state.data.qpos).pos[0]
     with jax.named_scope("physics"):
       d = self.physics_step(state.data, action, state.info.layout)
-    with jax.named_scope("kinematics"):
-      d = self._sync_kinematics(d)
-    x_after = d.xpos[self._torso, 0]
+    pose = self.root_pose(d.qpos)
+    x_after = pose.pos[0]
     reward = cfg.forward_reward_weight * (x_after - x_before) / cfg.control_dt
     unstable = ~(jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel)))
     success = (x_after >= cfg.arena.goal_x) & ~unstable
-    terminated = self._fallen(d) | success | unstable
+    terminated = self._fallen(pose) | success | unstable
     step = jnp.where(state.done, 0, state.info.step) + 1
     truncated = (step >= cfg.time_limit) & ~terminated
     reward = jnp.where(unstable, 0.0, reward)
@@ -215,8 +270,8 @@ class CorridorEnv:
     """The physics of one control step: clips `action` (action_size,) to [-1, 1], moves the
     wall proxy onto the wall nearest the torso on `layout`, then runs `cfg.n_substeps` steps."""
     d = data.replace(ctrl=jnp.clip(action, -1.0, 1.0),
-                     mocap_pos=self._place_proxy(data.mocap_pos, data.xpos[self._torso, 0],
-                                                 layout))
+                     mocap_pos=self._place_proxy(data.mocap_pos,
+                                                 self.root_pose(data.qpos).pos[0], layout))
     return jax.lax.fori_loop(0, self.cfg.n_substeps, lambda _, d: mjx.step(self.mjx_model, d), d)
 
   def _sync_kinematics(self, d: mjx.Data) -> mjx.Data:
@@ -235,21 +290,46 @@ class CorridorEnv:
     d = mjx.com_vel(m, d)
     return mjx.sensor_vel(m, d)
 
+  def root_pose(self, qpos: jax.Array) -> RootPose:
+    """The torso's pose from `qpos` (nq,) alone, as `mjx.kinematics` would compute it."""
+    if self._free_adr is not None:
+      a = self._free_adr
+      w, x, y, z = qpos[a + 3], qpos[a + 4], qpos[a + 5], qpos[a + 6]
+      up_z = (w * w - x * x - y * y + z * z) / (w * w + x * x + y * y + z * z)
+      return RootPose(pos=qpos[a:a + 3], up_z=up_z)
+    pos = jnp.asarray(self.mj_model.body_pos[self._torso], jnp.float32)
+    pos = pos + qpos[self._slide_adr] @ jnp.asarray(self._slide_axes, jnp.float32)
+    return RootPose(pos=pos, up_z=jnp.ones(()))
+
+  def where(self, mask: jax.Array, a: State, b: State) -> State:
+    """`a` where `mask` (a () bool) else `b`: the data's state fields (`STATE_FIELDS`), the
+    observation, reward, flags and bookkeeping. The data's derived fields come from `a`:
+    nothing reads them before they are recomputed (`advance` and `step` read the state fields,
+    and compute the kinematics before observing)."""
+    pick = lambda x, y: jnp.where(mask, x, y)
+    data = a.data.replace(**{f: pick(getattr(a.data, f), getattr(b.data, f))
+                             for f in STATE_FIELDS})
+    rest = jax.tree.map(pick, (a.obs, a.reward, a.done, a.info), (b.obs, b.reward, b.done, b.info))
+    return State(data=data, obs=rest[0], reward=rest[1], done=rest[2], info=rest[3])
+
   def reset_done(self, state: State) -> State:
     """Where `state.done`, swaps in a fresh episode's data, observation and layout."""
     d, info = self._swap_in_fresh(state.done, state.data, state.info)
+    d = self._sync_kinematics(d)
     obs = jax.tree.map(lambda a, b: jnp.where(state.done, a, b), self._observe(d, info.layout),
                        state.obs)
     return state.replace(data=d, obs=obs, info=info)
 
   def _swap_in_fresh(self, done: jax.Array, data: mjx.Data,
                      info: EnvInfo) -> tuple[mjx.Data, EnvInfo]:
-    """Where `done`, a fresh episode's start data, layout and rng key replace `data` and
-    `info`'s; elsewhere the rng key moves on. The auto-reset of `step` and `reset_done`."""
+    """Where `done`, a fresh episode's start state fields, layout and rng key replace `data`'s
+    and `info`'s; elsewhere the rng key moves on. The auto-reset of `step` and `reset_done`;
+    the kinematics of the data returned are left to the caller."""
     rng, key = jax.random.split(info.rng)
     with jax.named_scope("auto_reset"):
       fresh, layout, fresh_rng = self._fresh(key)
-    data = jax.tree.map(lambda a, b: jnp.where(done, a, b), fresh, data)
+      data = data.replace(**{f: jnp.where(done, getattr(fresh, f), getattr(data, f))
+                             for f in STATE_FIELDS})
     return data, info.replace(rng=jnp.where(done, fresh_rng, rng),
                               layout=jnp.where(done, layout, info.layout))
 
@@ -260,7 +340,9 @@ class CorridorEnv:
     return self._start_data(k_pose, layout), layout, k_rng
 
   def _start_data(self, key: jax.Array, layout: jax.Array) -> mjx.Data:
-    """mjx.Data at the start pose with the layout's walls in place, kinematics computed."""
+    """mjx.Data at the start pose with the layout's walls in place; its kinematics are left to
+    the caller, unless the walker starts in contact with an acceleration sensor (then it is
+    fully forwarded)."""
     cfg, m = self.cfg, self.mj_model
     k_xy, k_yaw, k_joint = jax.random.split(key, 3)
     xy = jax.random.uniform(k_xy, (2,), minval=-cfg.init_pos_noise, maxval=cfg.init_pos_noise)
@@ -276,11 +358,11 @@ class CorridorEnv:
                                maxval=cfg.init_joint_noise)
     qpos = qpos.at[self._hinge_adr].add(noise)
     mocap = self._data0.mocap_pos.at[self._wall_mocap].set(self._pool_centres[layout])
-    mocap = self._place_proxy(mocap, qpos[0], layout)
+    mocap = self._place_proxy(mocap, self.root_pose(qpos).pos[0], layout)
     d = self._data0.replace(qpos=qpos, mocap_pos=mocap)
     if self._start_needs_forward:
       return mjx.forward(self.mjx_model, d)
-    return self._sync_kinematics(d)
+    return d
 
   def _place_proxy(self, mocap_pos: jax.Array, x: jax.Array, layout: jax.Array) -> jax.Array:
     """Moves the collision proxy onto the wall whose centre line is nearest to `x`."""
@@ -288,13 +370,13 @@ class CorridorEnv:
     nearest = jnp.argmin(jnp.abs(centres[:, 0] - x))
     return mocap_pos.at[self._proxy_mocap].set(centres[nearest])
 
-  def _fallen(self, d: mjx.Data) -> jax.Array:
+  def _fallen(self, pose: RootPose) -> jax.Array:
     """Whether the torso touched the ground or flipped over: () bool."""
     fallen = jnp.zeros((), bool)
     if self.walker.min_torso_height is not None:
-      fallen |= d.xpos[self._torso, 2] < self.walker.min_torso_height
+      fallen |= pose.pos[2] < self.walker.min_torso_height
     if self.walker.terminate_on_flip:
-      fallen |= d.xmat[self._torso, 2, 2] < 0.0
+      fallen |= pose.up_z < 0.0
     return fallen
 
   def _observe(self, d: mjx.Data, layout: jax.Array) -> Obs:

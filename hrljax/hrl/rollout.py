@@ -137,7 +137,7 @@ class Rollout:
     """Starts a fresh episode in every env whose episode is over."""
     keys = jax.vmap(jax.random.split)(env.info.rng)
     fresh = jax.vmap(self.env.reset)(keys[:, 0])
-    return _select(env.done, fresh, env)
+    return jax.vmap(self.env.where)(env.done, fresh, env)
 
   def _ll_step(self, ll: LevelParams, decision: Decision, deterministic: bool,
                env: State, key: jax.Array) -> tuple[State, LLStep]:
@@ -146,7 +146,7 @@ class Rollout:
       raw, action, logp, value = self.low.act(ll, inp, key, deterministic)
     active = ~env.done
     with jax.named_scope("env_step"):
-      stepped = _select(active, jax.vmap(self.env.advance)(env, action), env)
+      stepped = jax.vmap(self.env.where)(active, jax.vmap(self.env.advance)(env, action), env)
     guide = jax.vmap(guiding.guiding_reward, in_axes=(0, 0, 0, None, None))(
         stepped.obs.pos, decision.start_pos, decision.subgoal, self.cfg.k, self.cfg.guide_metric)
     info = stepped.info
@@ -199,10 +199,3 @@ class Rollout:
     body = lambda c, _: self.block(hl, ll, c, deterministic, restart)
     return jax.lax.scan(body, carry, None, length=n_blocks)
 
-
-def _select(mask: jax.Array, a, b):
-  """Per env (leading axis), `a` where `mask` else `b`, over whole pytrees."""
-  def pick(x, y):
-    m = mask.reshape(mask.shape + (1,) * (x.ndim - mask.ndim))
-    return jnp.where(m, x, y)
-  return jax.tree.map(pick, a, b)

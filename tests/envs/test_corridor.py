@@ -218,7 +218,6 @@ def test_truncation_success_and_auto_reset(bodies):
     np.testing.assert_array_equal(one.data.qvel[i], 0.0)
   np.testing.assert_allclose(one.info.episode_return, state.info.episode_return + one.reward,
                              atol=1e-4)
-  assert one.reward[2] > (cfg.arena.goal_x - 1.0) / cfg.control_dt  # the jump past the goal
   two = to_numpy(jitted.step(one, zero))
   np.testing.assert_array_equal(two.info.truncated, [True, False, False, False])
   np.testing.assert_array_equal(two.done, [True, False, False, False])
@@ -247,11 +246,10 @@ def test_ant_low_torso_is_fallen(bodies):
   its standing height. (Checked on `_fallen` directly: any pose with the torso that low has
   feet in the floor, and the contacts lift it back above 0.27 within one env step.)"""
   env = bodies.jitted("ant").env
-  data = jax.tree.map(lambda x: x[0], bodies.rollout("ant").at(0).data)
-  assert not bool(env._fallen(data))
-  xpos = data.xpos.copy()
-  xpos[_torso(env), 2] = env.walker.min_torso_height - 0.01
-  assert bool(env._fallen(data.replace(xpos=xpos)))
+  qpos = bodies.rollout("ant").at(0).data.qpos[0].copy()
+  assert not bool(env._fallen(env.root_pose(qpos)))
+  qpos[2] = env.walker.min_torso_height - 0.01
+  assert bool(env._fallen(env.root_pose(qpos)))
 
 
 @pytest.mark.bodies("ball")
@@ -284,7 +282,7 @@ def test_start_without_forward_observes_as_with_it(bodies, body):
   layout = 5
 
   def both(key):
-    d = env._start_data(key, layout)
+    d = env._sync_kinematics(env._start_data(key, layout))
     return env._observe(d, layout), env._observe(mjx.forward(env.mjx_model, d), layout)
 
   kin, full = to_numpy(jax.jit(jax.vmap(both))(reset_keys()))
@@ -314,3 +312,58 @@ def test_ant_starts_in_the_air_free_of_constraints(body):
     assert d.ncon == 0 and d.nefc == 0
     np.testing.assert_allclose(d.sensordata[m.sensor_adr[acc]:m.sensor_adr[acc] + 3], 0.0,
                                atol=1e-9)
+
+
+@pytest.mark.parametrize("body", BODIES)
+def test_root_pose_is_the_kinematics(bodies, body):
+  """`root_pose` reads from qpos alone the torso position and up-axis z that `mjx.kinematics`
+  computes, on every state of the rollout (free-rooted Ants, slide-rooted Balls)."""
+  roll = bodies.rollout(body)
+  env, data = roll.env, roll.states.data
+  pose = to_numpy(jax.jit(jax.vmap(jax.vmap(env.root_pose)))(data.qpos))
+  torso = _torso(env)
+  np.testing.assert_allclose(pose.pos, data.xpos[..., torso, :], atol=1e-6)
+  np.testing.assert_allclose(pose.up_z, data.xmat[..., torso, 2, 2], atol=1e-6)
+
+
+@pytest.mark.bodies("ant")
+def test_auto_reset_goes_on_like_a_fresh_reset(bodies):
+  """`step` swaps only the state fields of a finished episode for the fresh start's: the
+  Ant's env 1, truncated while its feet touch the floor, comes back with the observation of
+  `reset` of the key the auto-reset drew, and from the same start pose the next three steps
+  follow the reset state's bit for bit: nothing of the old episode's contacts leaks in."""
+  jitted = bodies.jitted("ant")
+  roll = bodies.rollout("ant")
+  state = _editable(roll.at(50))
+  state.info.step[1] = jitted.env.cfg.time_limit - 1
+  one = _editable(jitted.step(state, roll.actions[50]))
+  assert one.done[1] and not state.done[1]
+  keys = np.array(reset_keys())
+  keys[1] = np.asarray(jax.random.split(state.info.rng[1])[1])
+  ref = to_numpy(jitted.reset(keys))
+  for a, b in zip(jax.tree.leaves(one.obs), jax.tree.leaves(ref.obs)):
+    np.testing.assert_allclose(a[1], b[1], atol=1e-6)
+  np.testing.assert_allclose(one.data.qpos[1], ref.data.qpos[1], atol=1e-7)
+  one.data.qpos[1] = ref.data.qpos[1]  # the start pose, to the last bit (two XLA programs)
+  for t in range(51, 54):
+    one, ref = to_numpy(jitted.step(one, roll.actions[t])), to_numpy(jitted.step(ref,
+                                                                                 roll.actions[t]))
+    np.testing.assert_array_equal(one.data.qpos[1], ref.data.qpos[1])
+    np.testing.assert_array_equal(one.obs.proprio[1], ref.obs.proprio[1])
+
+
+@pytest.mark.bodies("ant")
+def test_where_keeps_what_the_next_step_reads(bodies):
+  """A state made by `where` from the state fields of `b` and the derived fields of another
+  state `a` steps exactly as `b` does: the step reads the state fields only."""
+  jitted = bodies.jitted("ant")
+  roll = bodies.rollout("ant")
+  a, b = roll.at(30), roll.at(60)
+  held = jax.jit(jax.vmap(jitted.env.where))(np.zeros(N_ENVS, bool), a, b)
+  np.testing.assert_array_equal(held.obs.rays, b.obs.rays)
+  assert not np.array_equal(held.data.xpos, b.data.xpos)
+  x, y = to_numpy(jitted.step(held, roll.actions[60])), roll.at(61)
+  for name in ("obs", "reward", "done", "info"):
+    for p, q in zip(jax.tree.leaves(getattr(x, name)), jax.tree.leaves(getattr(y, name))):
+      np.testing.assert_array_equal(p, q, err_msg=name)
+  np.testing.assert_array_equal(x.data.qpos, y.data.qpos)
