@@ -10,7 +10,9 @@ time go" without TensorBoard.
 On a GPU, kernels that XLA runs inside a command buffer may come without an HLO op and are then
 left out (an H100 profile attributed 7-12% of a call so); `hrljax.bench.timing` reports the
 share of the call the table covers, and `experiments/gpu_profile.sh` profiles with command
-buffers off.
+buffers off. Then every kernel carries its op, and the table's shares are of kernel time; the
+call itself runs slower (on an H100 the Ant's env step took 2.4x as long, the kernels covering
+40% of it: the rest is the GPU waiting between launches).
 """
 
 from __future__ import annotations
