@@ -172,12 +172,13 @@ class Trainer:
         ll_state, ll_terms = self._update_ll(state.ll, blocks, carry, k_ll)
     hl_state, hl_terms = state.hl, _zero_terms()
     if state.hl is not None and not cfg.freeze_hl:
+      train_hl = lambda: self._update_hl(state.hl, blocks, carry, k_hl)
       with jax.named_scope("hl_ppo"):
-        hl_state, hl_terms = self._update_hl(state.hl, blocks, carry, k_hl)
-      if cfg.hl_warmup_updates:
-        warm = state.update < cfg.hl_warmup_updates
-        hl_state, hl_terms = jax.tree.map(lambda old, new: jnp.where(warm, old, new),
-                                          (state.hl, _zero_terms()), (hl_state, hl_terms))
+        if cfg.hl_warmup_updates:
+          hl_state, hl_terms = jax.lax.cond(state.update < cfg.hl_warmup_updates,
+                                            lambda: (state.hl, _zero_terms()), train_hl)
+        else:
+          hl_state, hl_terms = train_hl()
     new = TrainState(hl=hl_state, ll=ll_state, carry=carry, rng=rng, update=state.update + 1)
     return new, self._metrics(blocks, ll_terms, hl_terms)
 

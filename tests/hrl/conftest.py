@@ -1,7 +1,8 @@
 """Session fixtures: the compiled trainers that the rollout, freezing and learning tests share.
 
 Compiling one update takes a minute or more on CPU, so the suite compiles one update per frozen
-level, one `init` and one rollout, all on the same tiny config, and every test reuses them.
+level and one with an HL warm-up, one `init` and one rollout, all on the same tiny config, and
+every test reuses them.
 """
 
 from __future__ import annotations
@@ -48,6 +49,12 @@ def hl_frozen() -> Compiled:
 def ll_frozen() -> Compiled:
   """The tiny config with the LL frozen: only the HL learns."""
   return _compiled(freeze_ll=True)
+
+
+@pytest.fixture(scope="session")
+def hl_warmup() -> Compiled:
+  """The tiny config with a one-update HL warm-up: the LL learns alone for one update."""
+  return _compiled(hl_warmup_steps=TINY.steps_per_update)
 
 
 @pytest.fixture(scope="session")

@@ -115,3 +115,18 @@ def test_frozen_runs_share_the_rollout(after_hl_frozen, after_ll_frozen):
   m_hl, m_ll = after_hl_frozen[1][0], after_ll_frozen[1][0]
   for name in ("task_reward", "guide_reward", "hl_reward", "episodes", "return_sum"):
     np.testing.assert_allclose(getattr(m_hl, name), getattr(m_ll, name), rtol=1e-5, atol=1e-7)
+
+
+def test_hl_warmup_holds_the_hl_then_trains_it(hl_warmup, state0):
+  """With a one-update HL warm-up, the first update leaves the HL bitwise as it was (its loss
+  terms zero) while the LL trains; the second update trains the HL."""
+  assert hl_warmup.trainer.cfg.hl_warmup_updates == 1
+  update = hl_warmup.update
+  first, m1 = jax.device_get(update(state0))
+  second, m2 = jax.device_get(update(first))
+  start = jax.device_get(state0)
+  _assert_unchanged(first.hl, start.hl)
+  _assert_zero_terms(m1.hl)
+  assert _every_leaf_changed(first.ll.params.nets, start.ll.params.nets)
+  assert _every_leaf_changed(second.hl.params.nets, first.hl.params.nets)
+  assert float(m2.hl.entropy) > 0.0
