@@ -12,7 +12,7 @@ left out (an H100 profile attributed 7-12% of a call so); `hrljax.bench.timing` 
 share of the call the table covers, and `experiments/gpu_profile.sh` profiles with command
 buffers off. Then every kernel carries its op, and the table's shares are of kernel time; the
 call itself runs slower (on an H100 the Ant's env step took 2.4x as long, the kernels covering
-40% of it: the rest is the GPU waiting between launches).
+40% of it: the rest, most likely, the GPU waiting between launches).
 """
 
 from __future__ import annotations

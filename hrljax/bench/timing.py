@@ -195,7 +195,7 @@ def _write_scope_times(profile_dir: str, compiled: jax.stages.Compiled,
     table += " (CPU: ops overlap on threads and tracing slows them, so this can exceed 100%)"
   elif "--xla_gpu_enable_command_buffer=" in os.environ.get("XLA_FLAGS", "").split():
     table += ("\n(command buffers off: every kernel is launched alone, so the rest of the wall "
-              "time is the GPU waiting between launches; the shares are of kernel time)")
+              "time is most likely the GPU waiting between launches; the shares are of kernel time)")
   elif covered < 0.5:
     table += ("\n(on a GPU, kernels run inside XLA command buffers may carry no HLO op "
               "(openxla/xprof#3070): profile in a process started with "
