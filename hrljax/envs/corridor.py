@@ -92,6 +92,11 @@ not recomputed by the kinematics). Every other field is derived: `mjx.step` reco
 `CorridorEnv` recomputes the positions and velocities it observes (`_sync_kinematics`)."""
 
 
+def _where_state_fields(mask: jax.Array, a: mjx.Data, b: mjx.Data) -> mjx.Data:
+  """`a` with its `STATE_FIELDS` taken from `a` where `mask` (a () bool) else from `b`."""
+  return a.replace(**{f: jnp.where(mask, getattr(a, f), getattr(b, f)) for f in STATE_FIELDS})
+
+
 def _start_needs_forward(m: mujoco.MjModel) -> bool:
   """Whether a start state needs a full `mjx.forward` for its observation.
 
@@ -125,9 +130,10 @@ class RootPose:
   up_z: jax.Array
 
 
-def _root_joints(m: mujoco.MjModel, torso: int) -> tuple[int | None, np.ndarray]:
-  """The torso's free joint qpos address (None if it has none) and its slide joints' qpos
-  addresses, after checking that qpos alone gives its pose: it hangs from the world with an
+def _root_joints(m: mujoco.MjModel,
+                 torso: int) -> tuple[int | None, np.ndarray, np.ndarray]:
+  """The torso's free joint qpos address (None if it has none), its slide joints' (s,) qpos
+  addresses and their (s, 3) axes, after checking that qpos alone gives its pose: it hangs from the world with an
   unrotated frame, and its joints are one free joint or slides followed by hinges about z.
 
   Raises:
@@ -140,13 +146,14 @@ def _root_joints(m: mujoco.MjModel, torso: int) -> tuple[int | None, np.ndarray]
   if m.body_parentid[torso] != 0 or not np.allclose(m.body_quat[torso], [1, 0, 0, 0]):
     raise ValueError("the torso must hang from the world body, unrotated")
   if types == [free]:
-    return int(m.jnt_qposadr[joints[0]]), np.zeros(0, np.int32)
+    return int(m.jnt_qposadr[joints[0]]), np.zeros(0, np.int32), np.zeros((0, 3))
   n_slide = sum(t == slide for t in types)
   yaw_only = all(t == hinge and np.allclose(m.jnt_axis[j], [0, 0, 1])
                  for j, t in zip(joints[n_slide:], types[n_slide:]))
   if free in types or not yaw_only or any(t != slide for t in types[:n_slide]):
     raise ValueError("the torso's joints must be one free joint, or slides then yaw hinges")
-  return None, m.jnt_qposadr[np.array(joints[:n_slide], np.int32)]
+  slides = np.array(joints[:n_slide], np.int32)
+  return None, m.jnt_qposadr[slides], m.jnt_axis[slides].reshape(-1, 3)
 
 
 class CorridorEnv:
@@ -173,9 +180,7 @@ class CorridorEnv:
     m = self.mj_model
     self._ray_sites = _ids(m, mujoco.mjtObj.mjOBJ_SITE, [f"ray_{i:02d}" for i in range(cfg.n_rays)])
     self._torso = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "torso")
-    self._free_adr, self._slide_adr = _root_joints(m, self._torso)
-    self._slide_axes = m.jnt_axis[[int(np.nonzero(m.jnt_qposadr == a)[0][0])
-                                   for a in self._slide_adr]].reshape(-1, 3)
+    self._free_adr, self._slide_adr, self._slide_axes = _root_joints(m, self._torso)
     joints = _ids(m, mujoco.mjtObj.mjOBJ_JOINT, walker.angle_joints)
     self._angle_adr = m.jnt_qposadr[joints] if len(joints) else np.zeros(0, np.int32)
     joints = _ids(m, mujoco.mjtObj.mjOBJ_JOINT, walker.velocity_joints)
@@ -307,11 +312,11 @@ class CorridorEnv:
     observation, reward, flags and bookkeeping. The data's derived fields come from `a`:
     nothing reads them before they are recomputed (`advance` and `step` read the state fields,
     and compute the kinematics before observing)."""
-    pick = lambda x, y: jnp.where(mask, x, y)
-    data = a.data.replace(**{f: pick(getattr(a.data, f), getattr(b.data, f))
-                             for f in STATE_FIELDS})
-    rest = jax.tree.map(pick, (a.obs, a.reward, a.done, a.info), (b.obs, b.reward, b.done, b.info))
-    return State(data=data, obs=rest[0], reward=rest[1], done=rest[2], info=rest[3])
+    obs, reward, done, info = jax.tree.map(lambda x, y: jnp.where(mask, x, y),
+                                           (a.obs, a.reward, a.done, a.info),
+                                           (b.obs, b.reward, b.done, b.info))
+    return State(data=_where_state_fields(mask, a.data, b.data), obs=obs, reward=reward,
+                 done=done, info=info)
 
   def reset_done(self, state: State) -> State:
     """Where `state.done`, swaps in a fresh episode's data, observation and layout."""
@@ -329,8 +334,7 @@ class CorridorEnv:
     rng, key = jax.random.split(info.rng)
     with jax.named_scope("auto_reset"):
       fresh, layout, fresh_rng = self._fresh(key)
-      data = data.replace(**{f: jnp.where(done, getattr(fresh, f), getattr(data, f))
-                             for f in STATE_FIELDS})
+      data = _where_state_fields(~done, data, fresh)
     return data, info.replace(rng=jnp.where(done, fresh_rng, rng),
                               layout=jnp.where(done, layout, info.layout))
 

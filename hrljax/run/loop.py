@@ -111,7 +111,8 @@ def _compiled(cfg: TrainConfig) -> Compiled:
 def compiled(cfg: TrainConfig) -> Compiled:
   """The trainer and jitted functions of `cfg`, shared by every run in this process whose
   config differs at most in `RESUMABLE_CHANGES` (which the traced functions never read)."""
-  return _compiled(dataclasses.replace(cfg, total_steps=1, eval_every=1))
+  return _compiled(dataclasses.replace(cfg, **{f: getattr(TrainConfig, f)
+                                               for f in RESUMABLE_CHANGES}))
 
 
 def _checkpoint_of(state: TrainState) -> checkpoint.Checkpoint:
