@@ -8,8 +8,8 @@
 #   legs  ant-1leg (LEGS="3legs 2legs 1leg" for all) from scratch and ant -> ant-<n> with a
 #         frozen HL (needs the ant stage's scratch run as source)
 # Every run of a destination uses the same seed and the same env-step budget as its scratch
-# run. Settings (environment variables): SEED (0), BALL_STEPS (12M), ANT_STEPS (60M), LEGS
-# ("1leg"), LEGS_ARGS ("": more training flags for every run of the legs stage, e.g.
+# run. Settings (environment variables): SEED (0), BALL_STEPS (12M), ANT_STEPS (60M), LEGS_STEPS
+# (ANT_STEPS: the budget of every legs-stage run), LEGS ("1leg"), LEGS_ARGS ("": more training flags for every run of the legs stage, e.g.
 # "--num-envs 4096"), ANT_TRANSFER (1: the ant stage also runs ball -> ant; 0: ant from scratch only),
 # ANT_HL_FINETUNE (1: also ball -> ant with a finetuned HL; 0 leaves it out),
 # EVAL_EVERY (10 updates), CKPT_EVERY (25), CALL_BUDGET_S (560), ROOT (runs/gpu-transfer), MEM
@@ -38,6 +38,7 @@ SEED=${SEED:-0}
 BALL_STEPS=${BALL_STEPS:-12000000}
 ANT_STEPS=${ANT_STEPS:-60000000}
 LEGS=${LEGS:-1leg}
+LEGS_STEPS=${LEGS_STEPS:-$ANT_STEPS}
 DEADLINE=$(( $(date +%s) + ${CALL_BUDGET_S:-560} ))
 COMMON=(--seed "$SEED" --eval-every "${EVAL_EVERY:-10}" --checkpoint-every "${CKPT_EVERY:-25}")
 export PYTHONUNBUFFERED=1
@@ -114,9 +115,9 @@ stage_ant() {
 stage_legs() {
   local n dirs=()
   for n in $LEGS; do
-    go hrljax.train "ant-$n/scratch" --body "ant-$n" --total-steps "$ANT_STEPS" ${LEGS_ARGS:-} &
+    go hrljax.train "ant-$n/scratch" --body "ant-$n" --total-steps "$LEGS_STEPS" ${LEGS_ARGS:-} &
     go hrljax.transfer "ant-$n/from-ant-hl-frozen" --src ant --dst "ant-$n" \
-      --ckpt "$ROOT/ant/scratch" --total-steps "$ANT_STEPS" ${LEGS_ARGS:-} &
+      --ckpt "$ROOT/ant/scratch" --total-steps "$LEGS_STEPS" ${LEGS_ARGS:-} &
     dirs+=("ant-$n")
   done
   wait
