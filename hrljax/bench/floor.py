@@ -14,6 +14,7 @@ from mujoco import mjx
 
 from hrljax.envs.config import EnvConfig
 from hrljax.envs.model import physics_xml
+from hrljax.envs.substeps import Substeps
 from hrljax.envs.walkers import FLOOR_BIT, Walker, ray_sites_xml
 
 
@@ -48,7 +49,8 @@ class FloorEnv:
 
   def __init__(self, cfg: EnvConfig, walker: Walker):
     self.mj_model = build_floor(cfg, walker)
-    self.mjx_model = mjx.put_model(self.mj_model, impl="jax")
+    self._substeps = Substeps(self.mj_model, cfg.n_substeps)
+    self.mjx_model = self._substeps.model
     self.action_size = walker.action_size
     self.n_substeps = cfg.n_substeps
 
@@ -57,6 +59,6 @@ class FloorEnv:
     return mjx.forward(self.mjx_model, mjx.make_data(self.mjx_model))
 
   def physics_step(self, data: mjx.Data, action: jax.Array) -> mjx.Data:
-    """`n_substeps` physics steps with controls `action` (action_size,) clipped to [-1, 1]."""
-    d = data.replace(ctrl=jnp.clip(action, -1.0, 1.0))
-    return jax.lax.fori_loop(0, self.n_substeps, lambda _, d: mjx.step(self.mjx_model, d), d)
+    """`n_substeps` physics steps with controls `action` (action_size,) clipped to [-1, 1], as
+    the corridor's (`Substeps`: sensors computed in the last one only)."""
+    return self._substeps(data.replace(ctrl=jnp.clip(action, -1.0, 1.0)))

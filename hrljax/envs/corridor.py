@@ -17,6 +17,7 @@ from mujoco import mjx
 from hrljax.envs import arena, minimap, rays
 from hrljax.envs.config import EnvConfig
 from hrljax.envs.model import build_model, ray_geomgroup
+from hrljax.envs.substeps import Substeps
 from hrljax.envs.walkers import Walker
 
 
@@ -174,7 +175,8 @@ class CorridorEnv:
     cfg.validate()
     self.cfg, self.walker, self.layouts = cfg, walker, layouts
     self.mj_model = build_model(cfg, walker)
-    self.mjx_model = mjx.put_model(self.mj_model, impl="jax")
+    self._substeps = Substeps(self.mj_model, cfg.n_substeps)
+    self.mjx_model = self._substeps.model
     self.ray_geomgroup = ray_geomgroup()
     self._ray_caster = rays.make_caster(self.mj_model, self.ray_geomgroup)
     m = self.mj_model
@@ -274,11 +276,12 @@ class CorridorEnv:
 
   def physics_step(self, data: mjx.Data, action: jax.Array, layout: jax.Array) -> mjx.Data:
     """The physics of one control step: clips `action` (action_size,) to [-1, 1], moves the
-    wall proxy onto the wall nearest the torso on `layout`, then runs `cfg.n_substeps` steps."""
+    wall proxy onto the wall nearest the torso on `layout`, then runs `cfg.n_substeps` steps
+    (`Substeps`: sensors computed in the last one only)."""
     d = data.replace(ctrl=jnp.clip(action, -1.0, 1.0),
                      mocap_pos=self._place_proxy(data.mocap_pos,
                                                  self.root_pose(data.qpos).pos[0], layout))
-    return jax.lax.fori_loop(0, self.cfg.n_substeps, lambda _, d: mjx.step(self.mjx_model, d), d)
+    return self._substeps(d)
 
   def _sync_kinematics(self, d: mjx.Data) -> mjx.Data:
     """Recomputes the positions, COM velocities and position/velocity sensors of `d`'s own qpos
