@@ -238,6 +238,7 @@ class View:
     d.qpos[:] = np.asarray(state.data.qpos)
     d.qvel[:] = np.asarray(state.data.qvel)
     d.mocap_pos[:] = np.asarray(state.data.mocap_pos)
+    d.mocap_quat[:] = np.asarray(state.data.mocap_quat)
     mujoco.mj_forward(self.env.mj_model, d)
 
   def camera(self, heading: float) -> mujoco.MjvCamera:
