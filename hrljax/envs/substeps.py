@@ -4,8 +4,8 @@ Sensors never feed back into the dynamics, and each `mjx.step` rewrites every en
 `sensordata` from the state it steps, so readings taken in the first `n - 1` substeps are
 thrown away. Those substeps run on a copy of the model with sensors disabled
 (`mjDSBL_SENSOR`, a static flag in MJX): for the Ant, whose accelerometer runs a full
-`rne_postconstraint` at every sensor pass, that pass was about 15% of its floor physics on a
-CPU. The state after the `n` substeps, `sensordata` included, is that of `n` plain `mjx.step`s
+`rne_postconstraint` at every sensor pass, skipping 4 of the 5 passes made its physics about
+20% faster on a CPU (README, Speed). The state after the `n` substeps, `sensordata` included, is that of `n` plain `mjx.step`s
 (tested in `tests/envs/test_substeps.py`).
 """
 
