@@ -5,8 +5,8 @@ Sensors never feed back into the dynamics, and each `mjx.step` rewrites every en
 thrown away. Those substeps run on a copy of the model with sensors disabled
 (`mjDSBL_SENSOR`, a static flag in MJX): for the Ant, whose accelerometer runs a full
 `rne_postconstraint` at every sensor pass, skipping 4 of the 5 passes made its physics about
-20% faster on a CPU (README, Speed). The state after the `n` substeps, `sensordata` included, is that of `n` plain `mjx.step`s
-(tested in `tests/envs/test_substeps.py`).
+20% faster on a CPU (README, Speed). The state after the `n` substeps, `sensordata` included,
+is that of `n` plain `mjx.step`s (tested in `tests/envs/test_substeps.py`).
 """
 
 from __future__ import annotations
