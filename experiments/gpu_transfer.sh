@@ -8,9 +8,9 @@
 #   legs  ant-1leg (LEGS="3legs 2legs 1leg" for all) from scratch and ant -> ant-<n> with a
 #         frozen HL (needs the ant stage's scratch run as source)
 # Every run of a destination uses the same seed and the same env-step budget as its scratch
-# run. Settings (environment variables): SEED (0), BALL_STEPS (12M), ANT_STEPS (60M), LEGS_STEPS
-# (ANT_STEPS: the budget of every legs-stage run), LEGS ("1leg"), LEGS_ARGS ("": more training flags for every run of the legs stage, e.g.
-# "--num-envs 4096"), ANT_TRANSFER (1: the ant stage also runs ball -> ant; 0: ant from scratch only),
+# run. Settings (environment variables): SEED (0), BALL_STEPS (12M), ANT_STEPS (60M),
+# LEGS_STEPS (ANT_STEPS: the budget of every legs-stage run), LEGS ("1leg"), LEGS_ARGS ("": more
+# training flags for every run of the legs stage, e.g. "--num-envs 4096"), ANT_TRANSFER (1: the ant stage also runs ball -> ant; 0: ant from scratch only),
 # ANT_HL_FINETUNE (1: also ball -> ant with a finetuned HL; 0 leaves it out),
 # EVAL_EVERY (10 updates), CKPT_EVERY (25), CALL_BUDGET_S (560), ROOT (runs/gpu-transfer), MEM
 # (0.15 of the GPU's memory per process), TAG ("" : appended to the tarballs' names, so that
