@@ -9,15 +9,19 @@
 #         frozen HL (needs the ant stage's scratch run as source)
 # Every run of a destination uses the same seed and the same env-step budget as its scratch
 # run. Settings (environment variables): SEED (0), BALL_STEPS (12M), ANT_STEPS (60M),
-# LEGS_STEPS (ANT_STEPS: the budget of every legs-stage run), LEGS ("1leg"), LEGS_ARGS ("": more
-# training flags for every run of the legs stage, e.g. "--num-envs 4096"), ANT_TRANSFER (1: the ant stage also runs ball -> ant; 0: ant from scratch only),
-# ANT_HL_FINETUNE (1: also ball -> ant with a finetuned HL; 0 leaves it out),
-# EVAL_EVERY (10 updates), CKPT_EVERY (25), CALL_BUDGET_S (560), ROOT (runs/gpu-transfer), MEM
-# (0.15 of the GPU's memory per process), TAG ("" : appended to the tarballs' names, so that
-# several invocations in one call, e.g. one per seed and ROOT, do not overwrite each other's). Recorded (results/gpu/transfer-*): `ball`, then
-# `ANT_HL_FINETUNE=0 ANT_STEPS=70000000 CALL_BUDGET_S=555 ... ball ant` (which finished the
-# three ball-stage runs the first call's budget had stopped, then ran the ant stage until the
-# budget stopped it). Run from the repo root on the GPU machine after the wheel prelude, with $OUT set:
+# LEGS_STEPS (ANT_STEPS: the budget of every legs-stage run), LEGS ("1leg"), LEGS_ARGS ("":
+# more training flags for every run of the legs stage, e.g. "--num-envs 4096"), ANT_TRANSFER
+# (1: the ant stage also runs ball -> ant; 0: ant from scratch only), ANT_HL_FINETUNE (1: also
+# ball -> ant with a finetuned HL; 0 leaves it out), EVAL_EVERY (10 updates), CKPT_EVERY (25),
+# CALL_BUDGET_S (560), ROOT (runs/gpu-transfer), MEM (0.15 of the GPU's memory per process),
+# TAG ("": appended to the tarballs' names, so that several invocations in one call, e.g. one
+# per seed and ROOT, do not overwrite each other's).
+# Recorded (results/gpu/transfer-*): `ball`; then `ANT_HL_FINETUNE=0 ANT_STEPS=70000000
+# CALL_BUDGET_S=555 ... ball ant` (which finished the three ball-stage runs the first call's
+# budget had stopped, then ran the ant stage until the budget stopped it); then `ANT_TRANSFER=0
+# ANT_STEPS=72000000 LEGS_STEPS=30000000 LEGS=1leg LEGS_ARGS="--num-envs 4096" MEM=0.45
+# EVAL_EVERY=25 CALL_BUDGET_S=575 ... ant legs` (the ant source to 72M, then ant-1leg from it).
+# Run from the repo root on the GPU machine after the wheel prelude, with $OUT set:
 #   bash experiments/gpu_transfer.sh ball [ant] [legs]
 # Results: $OUT/transfer-<stage>.tgz holds every run directory of ROOT without checkpoints and
 # TensorBoard files (config, metrics.jsonl, summary.json, learning curve); the ball and ant
