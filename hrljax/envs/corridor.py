@@ -134,8 +134,9 @@ class RootPose:
 def _root_joints(m: mujoco.MjModel,
                  torso: int) -> tuple[int | None, np.ndarray, np.ndarray]:
   """The torso's free joint qpos address (None if it has none), its slide joints' (s,) qpos
-  addresses and their (s, 3) axes, after checking that qpos alone gives its pose: it hangs from the world with an
-  unrotated frame, and its joints are one free joint or slides followed by hinges about z.
+  addresses and their (s, 3) axes, after checking that qpos alone gives its pose: it hangs
+  from the world with an unrotated frame, and its joints are one free joint or slides followed
+  by hinges about z.
 
   Raises:
     ValueError: for any other torso.

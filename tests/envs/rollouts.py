@@ -101,7 +101,7 @@ class Rollout:
     return jax.tree.map(lambda x: x[t], self.states)
 
 
-def _compile(fn: Callable, *args) -> Callable:
+def compile_jit(fn: Callable, *args) -> Callable:
   """`jax.jit(fn)` compiled for `args`, with COMPILER_OPTIONS on CPU."""
   options = COMPILER_OPTIONS if jax.default_backend() == "cpu" else {}
   return jax.jit(fn).lower(*args).compile(compiler_options=options)
@@ -111,10 +111,10 @@ def build(body: str) -> tuple[Jitted, Rollout]:
   """Makes the body's env, compiles its batched reset and step, and rolls it out."""
   env = make_env(body, arena="short")
   keys = reset_keys()
-  reset = _compile(jax.vmap(env.reset), keys)
+  reset = compile_jit(jax.vmap(env.reset), keys)
   state = reset(keys)
   actions = rollout_actions(body, env.action_size)
-  step = _compile(jax.vmap(env.step), state, actions[0])
+  step = compile_jit(jax.vmap(env.step), state, actions[0])
   states = [to_numpy(state)]
   for action in actions:
     state = step(state, action)

@@ -18,7 +18,7 @@ from hrljax.envs import arena
 from hrljax.envs.model import build_xml
 from hrljax.envs.walkers import WALL_BIT
 
-from .rollouts import _compile, to_numpy
+from .rollouts import compile_jit, to_numpy
 
 STEPS = 40
 """Env steps (2 s) of each trajectory: enough for the ball to reach a wall and stop."""
@@ -66,8 +66,9 @@ def _c_trajectory(m: mujoco.MjModel, data, n_substeps: int) -> tuple[np.ndarray,
 
 @pytest.fixture(scope="module")
 def kicked(bodies):
-  """The ball's env, its start state (env 0 of the rollout) and, per kick, the start data
-  (numpy) and the MJX trajectory (STEPS, nq)."""
+  """The ball's env, its start state (env 0 of the rollout), the C reference models with and
+  without colliding walls and bounds, and, per kick, the start data (numpy) and the MJX
+  trajectory (STEPS, nq)."""
   env = bodies.jitted("ball").env
   state = jax.tree.map(lambda x: x[0], bodies.rollout("ball").at(0))
   starts = {}
@@ -85,8 +86,9 @@ def kicked(bodies):
       return d, d.qpos
     return jax.lax.scan(body, data, length=STEPS)[1]
 
-  ours = to_numpy(_compile(jax.vmap(trajectory), batch)(batch))
-  return env, state, {name: (starts[name], ours[i]) for i, name in enumerate(KICKS)}
+  ours = to_numpy(compile_jit(jax.vmap(trajectory), batch)(batch))
+  references = _reference(env, True), _reference(env, False)
+  return env, state, references, {name: (starts[name], ours[i]) for i, name in enumerate(KICKS)}
 
 
 @pytest.mark.parametrize("kick", list(KICKS))
@@ -95,15 +97,15 @@ def test_collisions_match_c_mujoco_with_every_wall(kicked, kick):
   bounding planes), the ball follows under MJX the C reference's trajectory; the reference
   touches the obstacle, and with no wall or bound colliding the ball would have gone more than
   a metre past it."""
-  env, state, runs = kicked
+  env, state, (walled, open_), runs = kicked
   start, ours = runs[kick]
   dof, v = KICKS[kick]
-  ref, touching = _c_trajectory(_reference(env, True), start, env.cfg.n_substeps)
-  free, _ = _c_trajectory(_reference(env, False), start, env.cfg.n_substeps)
+  ref, touching = _c_trajectory(walled, start, env.cfg.n_substeps)
+  free, _ = _c_trajectory(open_, start, env.cfg.n_substeps)
   a = env.cfg.arena
   if kick == "first wall":
-    centres = to_numpy(jax.vmap(lambda l: arena.wall_centres(l, a))(env.pool))
-    face = centres[int(state.info.layout), :, 0].min() - a.wall_thickness / 2
+    layout = jax.tree.map(lambda x: x[int(state.info.layout)], env.pool)
+    face = float(arena.wall_centres(layout, a)[:, 0].min()) - a.wall_thickness / 2
   else:
     face = {"back end": a.back_wall_x, "left side": a.width / 2, "right side": -a.width / 2}[kick]
   sign = np.sign(v)

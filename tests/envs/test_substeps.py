@@ -10,7 +10,7 @@ from mujoco import mjx
 
 from hrljax.envs.substeps import Substeps, without_sensors
 
-from .rollouts import _compile, to_numpy
+from .rollouts import compile_jit, to_numpy
 
 
 def test_without_sensors_copies_the_model(bodies):
@@ -35,7 +35,7 @@ def test_corridor_physics_equals_plain_steps(bodies):
   env = bodies.jitted("ant").env
   rollout, t = bodies.rollout("ant"), 60
   state, action = rollout.at(t), rollout.actions[t]
-  m, quiet = env.mjx_model, Substeps(env.mj_model, 1).quiet
+  m, quiet = env.mjx_model, mjx.put_model(without_sensors(env.mj_model), impl="jax")
 
   def both(state, action):
     data, layout = state.data, state.info.layout
@@ -44,7 +44,7 @@ def test_corridor_physics_equals_plain_steps(bodies):
     plain = jax.lax.fori_loop(0, env.cfg.n_substeps, lambda _, d: mjx.step(m, d), d)
     return fast, plain, mjx.step(quiet, data.replace(ctrl=fast.ctrl)).sensordata
 
-  fast, plain, quiet_sensors = to_numpy(_compile(jax.vmap(both), state, action)(state, action))
+  fast, plain, quiet_sensors = to_numpy(compile_jit(jax.vmap(both), state, action)(state, action))
   assert np.abs(fast.sensordata).max() > 0.0
   np.testing.assert_array_equal(quiet_sensors, np.asarray(state.data.sensordata))
   leaves_fast = jax.tree_util.tree_leaves_with_path(fast)
