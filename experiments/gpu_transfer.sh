@@ -5,6 +5,9 @@
 #         HL + finetuned LL, finetuned HL + fresh LL
 #   ant   ant from scratch (also the source of `legs`) and ball -> ant with frozen and with
 #         finetuned HL (needs the ball stage's source)
+#   sources  the two sources alone, at once: the ball source and ant from scratch (the legs
+#         stage's source), each packed with its newest checkpoint; what a fresh checkout needs
+#         before any transfer (run directories under runs/ are not committed)
 #   legs  ant-1leg (LEGS="3legs 2legs 1leg" for all) from scratch and ant -> ant-<n> with a
 #         frozen HL (needs the ant stage's scratch run as source)
 # Every run of a destination uses the same seed and the same env-step budget as its scratch
@@ -116,6 +119,15 @@ stage_ant() {
   pack_source ant ant/scratch
 }
 
+stage_sources() {
+  go hrljax.train sources/ball --body ball --total-steps "$BALL_STEPS" &
+  go hrljax.train ant/scratch --body ant --total-steps "$ANT_STEPS" &
+  wait
+  pack sources sources/ball ant/scratch
+  pack_source ball sources/ball
+  pack_source ant ant/scratch
+}
+
 stage_legs() {
   local n dirs=()
   for n in $LEGS; do
@@ -134,7 +146,8 @@ for stage in "$@"; do
     ball) stage_ball ;;
     ant) stage_ant ;;
     legs) stage_legs ;;
-    *) echo "unknown stage $stage (ball, ant, legs)" >&2; exit 2 ;;
+    sources) stage_sources ;;
+    *) echo "unknown stage $stage (ball, ant, legs, sources)" >&2; exit 2 ;;
   esac
 done
 "$PY" - "$ROOT" <<'PY'
