@@ -16,7 +16,8 @@
 # more training flags for every run of the legs stage, e.g. "--num-envs 4096"), ANT_TRANSFER
 # (1: the ant stage also runs ball -> ant; 0: ant from scratch only), ANT_HL_FINETUNE (1: also
 # ball -> ant with a finetuned HL; 0 leaves it out), EVAL_EVERY (10 updates), CKPT_EVERY (25),
-# CALL_BUDGET_S (560), ROOT (runs/gpu-transfer), MEM (0.15 of the GPU's memory per process),
+# CALL_BUDGET_S (560), ROOT (runs/gpu-transfer), SOURCES (results/gpu/sources: committed
+# source-<body>.tgz files, unpacked under ROOT where ROOT lacks the run), MEM (0.15 of the GPU's memory per process),
 # TAG ("": appended to the tarballs' names, so that several invocations in one call, e.g. one
 # per seed and ROOT, do not overwrite each other's).
 # Recorded (results/gpu/transfer-*): `ball`; then `ANT_HL_FINETUNE=0 ANT_STEPS=70000000
@@ -141,6 +142,13 @@ stage_legs() {
 }
 
 nvidia-smi --query-gpu=name --format=csv,noheader || true
+# Committed sources (source-<body>.tgz files of an earlier call, kept in SOURCES) are unpacked
+# under ROOT where ROOT lacks that run, so a fresh checkout can transfer without carrying runs/.
+for tgz in "${SOURCES:-results/gpu/sources}"/source-*.tgz; do
+  [[ -f $tgz ]] || continue
+  run=$(tar tzf "$tgz" | head -1 | cut -d/ -f1-2)
+  if [[ ! -d $ROOT/$run ]]; then echo "unpacking $tgz into $ROOT/$run"; tar xzf "$tgz" -C "$ROOT"; fi
+done
 for stage in "$@"; do
   case $stage in
     ball) stage_ball ;;
