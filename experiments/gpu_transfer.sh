@@ -17,7 +17,8 @@
 # (1: the ant stage also runs ball -> ant; 0: ant from scratch only), ANT_HL_FINETUNE (1: also
 # ball -> ant with a finetuned HL; 0 leaves it out), EVAL_EVERY (10 updates), CKPT_EVERY (25),
 # CALL_BUDGET_S (560), ROOT (runs/gpu-transfer), SOURCES (results/gpu/sources: committed
-# source-<body>.tgz files, unpacked under ROOT where ROOT lacks the run), MEM (0.15 of the GPU's memory per process),
+# source-<body>.tgz files, unpacked under ROOT where ROOT lacks the run), MEM (0.15 of the
+# GPU's memory per process),
 # TAG ("": appended to the tarballs' names, so that several invocations in one call, e.g. one
 # per seed and ROOT, do not overwrite each other's).
 # Recorded (results/gpu/transfer-*): `ball`; then `ANT_HL_FINETUNE=0 ANT_STEPS=70000000
