@@ -92,9 +92,13 @@ pack_source() {
   rm -rf "$tmp"
 }
 
+# The two sources, trained the same whichever stage runs them.
+ball_source() { go hrljax.train sources/ball --body ball --total-steps "$BALL_STEPS"; }
+ant_scratch() { go hrljax.train ant/scratch --body ant --total-steps "$ANT_STEPS"; }
+
 stage_ball() {
   local d=damaged-ball src=(--src ball --dst damaged-ball --ckpt "$ROOT/sources/ball")
-  go hrljax.train sources/ball --body ball --total-steps "$BALL_STEPS"
+  ball_source
   go hrljax.train $d/scratch --body damaged-ball --total-steps "$BALL_STEPS" &
   go hrljax.transfer $d/hl-frozen-ll-fresh "${src[@]}" --ll fresh --total-steps "$BALL_STEPS" &
   go hrljax.transfer $d/hl-frozen-ll-finetune "${src[@]}" --ll finetune \
@@ -110,7 +114,7 @@ stage_ball() {
 
 stage_ant() {
   local src=(--src ball --dst ant --ckpt "$ROOT/sources/ball")
-  go hrljax.train ant/scratch --body ant --total-steps "$ANT_STEPS" &
+  ant_scratch &
   if [[ ${ANT_TRANSFER:-1} == 1 ]]; then
     go hrljax.transfer ant/from-ball-hl-frozen "${src[@]}" --total-steps "$ANT_STEPS" &
     [[ ${ANT_HL_FINETUNE:-1} == 1 ]] && go hrljax.transfer ant/from-ball-hl-finetune \
@@ -122,8 +126,8 @@ stage_ant() {
 }
 
 stage_sources() {
-  go hrljax.train sources/ball --body ball --total-steps "$BALL_STEPS" &
-  go hrljax.train ant/scratch --body ant --total-steps "$ANT_STEPS" &
+  ball_source &
+  ant_scratch &
   wait
   pack sources sources/ball ant/scratch
   pack_source ball sources/ball
