@@ -15,7 +15,6 @@ ts=[]
 for _ in range(5):
     t=time.perf_counter(); f(d).block_until_ready(); ts.append(time.perf_counter()-t)
 print("median ms", 1e3*np.median(ts))
-np.save("/tmp/rays_out.npy", np.asarray(out))
 
 def set_hits_ew(geoms, hit, d, pnt, vec):
   xmat = d.geom_xmat[geoms.ids]
