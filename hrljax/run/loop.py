@@ -144,6 +144,18 @@ class _Window:
             "success": self.successes / n if n else float("nan")}
 
 
+def _finished_summary(run_dir: str, cfg: TrainConfig,
+                      saved_update: int | None) -> dict[str, Any] | None:
+  """The summary of a run whose newest checkpoint is already at `cfg.num_updates`, else None
+  (so that asking again for a finished run leaves its summary, curve and metrics as they are)."""
+  path = os.path.join(run_dir, SUMMARY_FILE)
+  if saved_update is None or saved_update < cfg.num_updates or not os.path.isfile(path):
+    return None
+  with open(path) as f:
+    summary = json.load(f)
+  return summary if summary.get("complete") else None
+
+
 def train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None = None,
           ll: LevelParams | None = None, source: dict | None = None,
           time_budget_s: float | None = None, log=print) -> dict[str, Any]:
@@ -151,7 +163,8 @@ def train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None = None,
 
   Args:
     cfg: the run's config.
-    run_dir: its directory; an existing run of the same config is resumed.
+    run_dir: its directory; an existing run of the same config is resumed (one already
+      complete is left untouched and its summary returned).
     hl: initial HL parameters and normaliser (transfer); ignored on resume.
     ll: initial LL parameters and normaliser (transfer); ignored on resume.
     source: what `hl`/`ll` came from, written to `source.json` (transfer).
@@ -172,6 +185,11 @@ def train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None = None,
     if done > 0:
       raise UserError(f"{run_dir} has metrics up to update {done} but no checkpoint to resume "
                       f"from; give a new RUN= (or delete that folder to start it over)")
+  finished = _finished_summary(run_dir, cfg, saved_update)
+  if finished is not None:
+    log(f"{run_dir} is complete ({finished['env_steps']:,} env steps); nothing to train "
+        f"(a larger --total-steps trains it further)")
+    return finished
   fns = compiled(cfg)
   restart, update, evaluate = fns.restart, fns.update, fns.evaluate
   state = fns.init(jax.random.PRNGKey(cfg.seed), hl, ll)

@@ -100,3 +100,19 @@ def test_refuses_to_restart_a_run_whose_checkpoints_are_gone(tmp_path, source_ru
   with pytest.raises(UserError, match="metrics up to update 2 but no checkpoint"):
     loop.train(tiny_config(), copy, log=lambda *_: None)
   assert open(os.path.join(copy, "metrics.jsonl")).read() == before
+
+
+def test_asking_again_for_a_finished_run_changes_nothing(tmp_path, source_run):
+  """Running a complete run again (as a rerun study script does) trains no further and leaves
+  every file it wrote as it was, its summary's final evaluation and timings included."""
+  copy = str(tmp_path / "again")
+  shutil.copytree(source_run, copy)
+  names = ("metrics.jsonl", "summary.json", "learning_curve.png")
+  before = {n: open(os.path.join(copy, n), "rb").read() for n in names}
+  messages = []
+  summary = loop.train(tiny_config(), copy, log=messages.append)
+  assert any("is complete" in m for m in messages)
+  assert summary == json.loads(before["summary.json"])
+  assert summary["final_eval"] and summary["complete"]
+  assert {n: open(os.path.join(copy, n), "rb").read() for n in names} == before
+  assert checkpoint.latest_update(os.path.join(copy, loop.CHECKPOINT_DIR)) == 2
