@@ -83,7 +83,7 @@ def main(argv: list[str]) -> int:
           entry["steps_to_50"], first_reaching(base, 0.5))
     data[d] = entry
     fmt = lambda s: "never" if s is None else f"{s:,}"
-    rows.append(f"| {d} | {cfg.body} | {cfg.agent} | {src['hl'] if src else '-'} | "
+    rows.append(f"| {d} | {cfg.body} | {cfg.agent} | {(src['hl'] or '-') if src else '-'} | "
                 f"{src['ll'] if src else '-'} | {summary['env_steps']:,} | "
                 f"{fmt(entry['steps_to_50'])} | {fmt(entry['steps_to_90'])} | "
                 f"{100 * entry['final_success']:.0f}% | {entry['final_return']:.1f} | "
