@@ -79,6 +79,7 @@ def prepare_run_dir(run_dir: str, cfg: TrainConfig, source: dict | None = None) 
     if diff:
       raise UserError(f"{run_dir} holds a run with a different config ({', '.join(diff)}); "
                       f"give a new RUN= or the same settings to resume")
+    _check_resumable(run_dir)
     configio.save(cfg, os.path.join(run_dir, CONFIG_FILE))
     return True
   os.makedirs(run_dir, exist_ok=True)
@@ -87,6 +88,17 @@ def prepare_run_dir(run_dir: str, cfg: TrainConfig, source: dict | None = None) 
     with open(os.path.join(run_dir, SOURCE_FILE), "w") as f:
       json.dump(source, f, indent=2)
   return False
+
+
+def _check_resumable(run_dir: str) -> None:
+  """Refuses a run that has trained (metrics past update 0) but has no checkpoint left, e.g.
+  one copied without its checkpoints, before anything in it is written."""
+  if checkpoint.latest_update(os.path.join(run_dir, CHECKPOINT_DIR)) is not None:
+    return
+  done = max((r["update"] for r in metrics.read(run_dir)), default=0)
+  if done > 0:
+    raise UserError(f"{run_dir} has metrics up to update {done} but no checkpoint to resume "
+                    f"from; give a new RUN= (or delete that folder to start it over)")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -180,11 +192,6 @@ def train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None = None,
   resumed = prepare_run_dir(run_dir, cfg, source)
   ckpt_dir = os.path.join(run_dir, CHECKPOINT_DIR)
   saved_update = checkpoint.latest_update(ckpt_dir) if resumed else None
-  if resumed and saved_update is None:
-    done = max((r["update"] for r in metrics.read(run_dir)), default=0)
-    if done > 0:
-      raise UserError(f"{run_dir} has metrics up to update {done} but no checkpoint to resume "
-                      f"from; give a new RUN= (or delete that folder to start it over)")
   finished = _finished_summary(run_dir, cfg, saved_update)
   if finished is not None:
     log(f"{run_dir} is complete ({finished['env_steps']:,} env steps); nothing to train "

@@ -93,13 +93,15 @@ def test_load_policy_acts_like_the_checkpoint(source_run):
 
 def test_refuses_to_restart_a_run_whose_checkpoints_are_gone(tmp_path, source_run):
   """A run folder copied without its checkpoints (as results/ keeps them) is not silently
-  trained over from update 0: the loop refuses before compiling, and its metrics stay."""
+  trained over from update 0: the loop refuses before compiling, and its metrics and config
+  (asked here for a longer run) stay as they were."""
   copy = str(tmp_path / "copied")
   shutil.copytree(source_run, copy, ignore=shutil.ignore_patterns(loop.CHECKPOINT_DIR))
-  before = open(os.path.join(copy, "metrics.jsonl")).read()
+  names = ("metrics.jsonl", "config.json")
+  before = {n: open(os.path.join(copy, n)).read() for n in names}
   with pytest.raises(UserError, match="metrics up to update 2 but no checkpoint"):
-    loop.train(tiny_config(), copy, log=lambda *_: None)
-  assert open(os.path.join(copy, "metrics.jsonl")).read() == before
+    loop.train(tiny_config(total_steps=320), copy, log=lambda *_: None)
+  assert {n: open(os.path.join(copy, n)).read() for n in names} == before
 
 
 def test_asking_again_for_a_finished_run_changes_nothing(tmp_path, source_run):
