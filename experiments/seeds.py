@@ -25,7 +25,8 @@ import numpy as np
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from experiments.summarize import at_least_everywhere, curve, first_reaching  # noqa: E402
+from experiments.summarize import (at_least_everywhere, curve, first_reaching,  # noqa: E402
+                                   write_markdown)
 from hrljax.run.loop import SUMMARY_FILE, load_config  # noqa: E402
 
 
@@ -156,8 +157,7 @@ def main(argv: list[str]) -> int:
   data = summarize(args.roots, args.baseline)
   title = os.path.basename(args.out)
   text = markdown(data, title)
-  with open(args.out + ".md", "w") as f:
-    f.write(text)
+  write_markdown(args.out + ".md", text)
   with open(args.out + ".json", "w") as f:
     json.dump(data, f, indent=2)
   plot(data, args.out + ".png", title)

@@ -3,7 +3,8 @@ held-out success and return against env steps.
 
     python -m experiments.summarize RUNS_ROOT OUT_PREFIX [--baseline NAME]
 
-writes OUT_PREFIX.md, OUT_PREFIX.json and OUT_PREFIX.png. `--baseline` names the run (a
+writes OUT_PREFIX.md, OUT_PREFIX.json and OUT_PREFIX.png (an existing OUT_PREFIX.md keeps its
+hand-written sections: everything from its first `## ` heading on). `--baseline` names the run (a
 folder under RUNS_ROOT) the others are compared with: the env steps each needs to first reach
 50% held-out success (and whether that is at most half the baseline's), and whether its success
 and its return are at least the baseline's at every evaluation both have.
@@ -49,6 +50,24 @@ def half_the_steps(steps: int | None, base_steps: int | None) -> str:
   if base_steps is None:
     return "yes (baseline never reached it)"
   return "yes" if 2 * steps <= base_steps else "no"
+
+
+NOTES_HEADING = "## "
+"""A generated table ends before the first line starting with this; what follows it in an
+existing file (how it was run, what it shows) is written by hand and kept."""
+
+
+def write_markdown(path: str, text: str) -> None:
+  """Writes the generated `text` to `path`, keeping the hand-written sections (from the first
+  `NOTES_HEADING` line on) of the file already there."""
+  notes = []
+  if os.path.exists(path):
+    with open(path) as f:
+      lines = f.read().splitlines()
+    start = next((i for i, line in enumerate(lines) if line.startswith(NOTES_HEADING)), None)
+    notes = lines[start:] if start is not None else []
+  with open(path, "w") as f:
+    f.write(text.rstrip("\n") + "\n" + ("\n" + "\n".join(notes) + "\n" if notes else ""))
 
 
 def main(argv: list[str]) -> int:
@@ -102,8 +121,7 @@ def main(argv: list[str]) -> int:
            "|---|---|---|---|---|---:|---:|---:|---:|---:|---|---|---|", *rows]
   if args.baseline:
     lines += ["", f"Baseline: `{args.baseline}`."]
-  with open(args.out + ".md", "w") as f:
-    f.write("\n".join(lines) + "\n")
+  write_markdown(args.out + ".md", "\n".join(lines))
   with open(args.out + ".json", "w") as f:
     json.dump(data, f, indent=2)
   fig, (ax_s, ax_r) = plt.subplots(1, 2, figsize=(12, 4.5))
