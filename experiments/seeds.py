@@ -26,7 +26,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from experiments.summarize import (at_least_everywhere, curve, first_reaching,  # noqa: E402
-                                   write_markdown)
+                                   source_of, within_half, write_markdown)
 from hrljax.run.loop import SUMMARY_FILE, load_config  # noqa: E402
 
 
@@ -65,33 +65,30 @@ def summarize(roots: list[str], baseline: str) -> dict:
   seeds = [_seed(r, baseline) for r in roots]
   base = [curve(os.path.join(r, baseline)) for r in roots]
   base_steps, base_table = _mean_curve(base)
+  base50 = [first_reaching(b, 0.5) for b in base]
   body = load_config(os.path.join(roots[0], baseline)).body
   data = {"seeds": seeds, "roots": roots, "baseline": baseline, "runs": {}, "others": {}}
   for name in names:
     curves = [curve(os.path.join(r, name)) for r in roots]
-    if load_config(os.path.join(roots[0], name)).body != body:
-      data["others"][name] = {"steps_to_50": [first_reaching(c, 0.5) for c in curves],
-                              "final_success": [c[-1][1] for c in curves]}
-      continue
     to50 = [first_reaching(c, 0.5) for c in curves]
-    base50 = [first_reaching(b, 0.5) for b in base]
+    final = [c[-1][1] for c in curves]
+    if load_config(os.path.join(roots[0], name)).body != body:
+      data["others"][name] = {"steps_to_50": to50, "final_success": final}
+      continue
     steps, table = _mean_curve(curves)
     shared = np.isin(steps, base_steps)
     mean, base_mean = table.mean(0)[shared], base_table.mean(0)[np.isin(base_steps, steps)]
-    cfg = load_config(os.path.join(roots[0], name))
-    src = os.path.join(roots[0], name, "source.json")
-    src = json.load(open(src)) if os.path.exists(src) else None
+    below = [int(s) for s, m, bm in zip(steps[shared], mean, base_mean) if m < bm - 1e-9]
+    src = source_of(os.path.join(roots[0], name))
     data["runs"][name] = {
-        "body": cfg.body, "hl": src["hl"] if src else None, "ll": src["ll"] if src else None,
+        "body": body, "hl": src["hl"] if src else None, "ll": src["ll"] if src else None,
         "steps_to_50": to50, "ratio_to_baseline_50": [_ratio(s, b) for s, b in zip(to50, base50)],
-        "final_success": [c[-1][1] for c in curves],
+        "final_success": final,
         "seeds_at_least_baseline_everywhere": sum(at_least_everywhere(c, b)
                                                   for c, b in zip(curves, base)),
-        "seeds_half_the_steps": sum(s is not None and (b is None or 2 * s <= b)
-                                    for s, b in zip(to50, base50)),
-        "mean_at_least_baseline_mean_everywhere": bool(np.all(mean >= base_mean - 1e-9)),
-        "mean_below_baseline_mean_at": [int(s) for s, m, bm in zip(steps[shared], mean,
-                                                                   base_mean) if m < bm - 1e-9],
+        "seeds_half_the_steps": sum(within_half(s, b) for s, b in zip(to50, base50)),
+        "mean_at_least_baseline_mean_everywhere": not below,
+        "mean_below_baseline_mean_at": below,
         "mean_steps_to_50": next((int(s) for s, m in zip(steps, table.mean(0)) if m >= 0.5),
                                  None),
         "curve_steps": steps.tolist(), "curve_mean": table.mean(0).tolist(),

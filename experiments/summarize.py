@@ -43,13 +43,28 @@ def at_least_everywhere(points, base, column: int = 1) -> bool:
   return all(p[column] >= b[p[0]] for p in points if p[0] in b)
 
 
+def within_half(steps: int | None, base_steps: int | None) -> bool:
+  """Whether a run reached a level in at most half the baseline's env steps (always, when the
+  baseline never reached it; never, when the run didn't)."""
+  return steps is not None and (base_steps is None or 2 * steps <= base_steps)
+
+
 def half_the_steps(steps: int | None, base_steps: int | None) -> str:
-  """Whether a run reached a level in at most half the baseline's env steps, in words."""
+  """`within_half`, in words."""
   if steps is None:
     return "no (never reached)"
   if base_steps is None:
     return "yes (baseline never reached it)"
-  return "yes" if 2 * steps <= base_steps else "no"
+  return "yes" if within_half(steps, base_steps) else "no"
+
+
+def source_of(run_dir: str) -> dict | None:
+  """A transfer run's `source.json` (None for a run trained from scratch)."""
+  path = os.path.join(run_dir, "source.json")
+  if not os.path.exists(path):
+    return None
+  with open(path) as f:
+    return json.load(f)
 
 
 NOTES_HEADING = "## "
@@ -88,8 +103,7 @@ def main(argv: list[str]) -> int:
     cfg = load_config(os.path.join(args.root, d))
     summary = json.load(open(os.path.join(args.root, d, SUMMARY_FILE)))
     pts = curves[d]
-    source = os.path.join(args.root, d, "source.json")
-    src = json.load(open(source)) if os.path.exists(source) else None
+    src = source_of(os.path.join(args.root, d))
     entry = {"body": cfg.body, "agent": cfg.agent, "env_steps": summary["env_steps"],
              "wall_seconds": summary["wall_seconds"], "device": summary["device"],
              "final_success": pts[-1][1], "final_return": pts[-1][2],
