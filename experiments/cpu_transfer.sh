@@ -5,7 +5,8 @@
 # Usage: bash experiments/cpu_transfer.sh [ROOT]   (ROOT defaults to runs/cpu)
 # Settings (environment variables): SEED (0), SRC_STEPS (STEPS: the source's budget), STEPS
 # (600000: every damaged-ball run's budget), NAME (transfer-damaged-ball: the results are
-# results/cpu/NAME.{md,json,png}). Runs already complete under ROOT are skipped by the
+# results/cpu/NAME.{md,json,png}), TRAIN_ARGS ("": more training flags for every run, e.g.
+# "--ll-discount-mode block"). Runs already complete under ROOT are skipped by the
 # training entry points themselves (a stopped run resumes).
 # Recorded: `bash experiments/cpu_transfer.sh` (seed 0, 600k, about 40 min on 2 cores) and
 # `SEED=<s> SRC_STEPS=1200000 STEPS=2000000 NAME=transfer-damaged-ball-s<s> bash
@@ -18,7 +19,7 @@ SRC_STEPS=${SRC_STEPS:-$STEPS}
 NAME=${NAME:-transfer-damaged-ball}
 PY=${PY:-.venv/bin/python}
 mkdir -p "$ROOT"
-run() { echo "== $*"; "$PY" "$@" --seed "$SEED" 2>&1 | tr '\r' '\n' | grep -v '^hrl-\|^flat-' || true; }
+run() { echo "== $*"; "$PY" "$@" --seed "$SEED" ${TRAIN_ARGS:-} 2>&1 | tr '\r' '\n' | grep -v '^hrl-\|^flat-' || true; }
 transfer() {
   run -m hrljax.transfer --src ball --dst damaged-ball --ckpt "$ROOT/ball" --total-steps "$STEPS" "$@"
 }
