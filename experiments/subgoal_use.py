@@ -60,8 +60,8 @@ def play_first_episodes(policy: Policy, envs: int, seed: int = 0) -> Trace:
   def one_step(carry, t):
     state, pcarry, alive = carry
     new_block = pcarry.step_in_block == 0
-    action, pnext = jax.vmap(policy.act)(state.obs, jax.vmap(lambda k: jax.random.fold_in(k, t))(keys),
-                                         pcarry)
+    step_keys = jax.vmap(lambda k: jax.random.fold_in(k, t))(keys)
+    action, pnext = jax.vmap(policy.act)(state.obs, step_keys, pcarry)
     nxt = jax.vmap(env.step)(state, action)
     trace = Trace(pos=state.obs.pos, subgoal=pnext.subgoal, new_block=new_block, alive=alive,
                   success=alive & nxt.info.success)

@@ -26,5 +26,6 @@ def test_variants_step_the_same_physics():
   assert np.abs(np.asarray(ref.qvel)).max() > 0.0
   for other in (unrolled, plain):
     for (path, a), b in zip(jax.tree_util.tree_leaves_with_path(ref), jax.tree.leaves(other)):
-      np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=jax.tree_util.keystr(path))
+      np.testing.assert_array_equal(np.asarray(a), np.asarray(b),
+                                    err_msg=jax.tree_util.keystr(path))
 
