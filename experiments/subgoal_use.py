@@ -87,12 +87,10 @@ def blocks(trace: Trace, stall_m: float = 0.1) -> list[dict]:
     alive = trace.alive[:, e]
     end = int(alive.sum())
     starts = [t for t in range(end) if trace.new_block[t, e]]
-    for i, t0 in enumerate(starts):
-      t1 = starts[i + 1] if i + 1 < len(starts) else end
-      p0 = trace.pos[t0, e]
-      # The state after an episode's last step is the next episode's start (auto-reset), so
-      # the last block ends at the position before its last step.
-      p1 = trace.pos[t1, e] if i + 1 < len(starts) else trace.pos[end - 1, e]
+    # The state after an episode's last step is the next episode's start (auto-reset), so the
+    # last block ends at the position before its last step.
+    for t0, t1 in zip(starts, starts[1:] + [end - 1]):
+      p0, p1 = trace.pos[t0, e], trace.pos[t1, e]
       g = int(trace.subgoal[t0, e])
       delta = p1 - p0
       out.append({"env": e, "subgoal": g, "x0": float(p0[0]), "y0": float(p0[1]),

@@ -12,9 +12,10 @@ it was. This times (a) and (b) in one process for three ways of running the n ph
     python -m experiments.substeps_ab [--body ant] [--num-envs 4096] [--steps 100] [--reps 5]
         [--out FILE.json]
 
-Each variant replaces the env's physics-step function (its private `_substeps`) before its
-rollouts are built and compiled; the order of the timed parts is substeps, unrolled, plain,
-then substeps again, so a drift of the machine shows as two different substeps rows.
+Each variant replaces the env's physics-step function (its private `_substeps`) in a
+`hrljax.bench` `Bench`, whose own parts (a) and (b) are then compiled and timed, so they are
+exactly the benchmark's; the order is substeps, unrolled, plain, then substeps again, so a
+drift of the machine shows as two different substeps rows.
 """
 
 from __future__ import annotations
@@ -25,13 +26,10 @@ import sys
 from typing import Callable
 
 import jax
-import jax.numpy as jnp
 from mujoco import mjx
 
-from hrljax.bench.rollouts import (Physics, env_step_rollout, first_carry,
-                                   walls_physics_rollout)
-from hrljax.bench.timing import measure
-from hrljax.envs import make_config, make_env
+from hrljax.bench.cli import Bench
+from hrljax.bench.config import BenchConfig
 from hrljax.envs.substeps import Substeps
 
 
@@ -54,24 +52,18 @@ def plain(sub: Substeps) -> Callable[[mjx.Data], mjx.Data]:
 VARIANTS = {"substeps": lambda sub: sub, "unrolled": unrolled, "plain": plain}
 
 
-def time_variant(env, variant: str, num_envs: int, steps: int, reps: int, seed: int) -> dict:
-  """env steps/s of (a) and (b) with the env's physics steps run as `variant`."""
+def time_variant(bench: Bench, variant: str, num_envs: int) -> dict:
+  """env steps/s of `bench`'s parts (a) and (b) with its env's physics steps run as `variant`."""
+  env = bench.env
   original = env._substeps
   env._substeps = VARIANTS[variant](original)
   try:
-    reset = jax.jit(jax.vmap(env.reset))
     row = {"variant": variant}
-    s = reset(jax.random.split(jax.random.PRNGKey(seed), num_envs))
-    t, _ = measure(walls_physics_rollout(env, num_envs, steps),
-                   first_carry(Physics(data=s.data, layout=s.info.layout), seed), reps, label="a")
-    row["a"] = num_envs * steps / t.median_s
-    row["a_times_s"] = list(t.times_s)
-    row["a_compile_s"] = t.compile_s
-    s = reset(jax.random.split(jax.random.PRNGKey(seed), num_envs))
-    t, _ = measure(env_step_rollout(env, num_envs, steps), first_carry(s, seed), reps, label="b")
-    row["b"] = num_envs * steps / t.median_s
-    row["b_times_s"] = list(t.times_s)
-    row["b_compile_s"] = t.compile_s
+    for part in ("a", "b"):
+      r = bench.run(part, num_envs)
+      row[part] = r.env_steps_per_s
+      row[f"{part}_times_s"] = list(r.timing.times_s)
+      row[f"{part}_compile_s"] = r.timing.compile_s
     row["b/a"] = row["b"] / row["a"]
     return row
   finally:
@@ -88,10 +80,12 @@ def main(argv: list[str] | None = None) -> int:
   p.add_argument("--seed", type=int, default=0)
   p.add_argument("--out", default=None)
   args = p.parse_args(argv)
-  env = make_env(args.body, config=make_config(args.arena))
+  cfg = BenchConfig(body=args.body, num_envs=(args.num_envs,), parts=("a", "b"),
+                    arena=args.arena, steps=args.steps, reps=args.reps, seed=args.seed)
+  bench = Bench(cfg.resolved(jax.default_backend()))
   rows = []
   for variant in ("substeps", "unrolled", "plain", "substeps"):
-    rows.append(time_variant(env, variant, args.num_envs, args.steps, args.reps, args.seed))
+    rows.append(time_variant(bench, variant, args.num_envs))
     r = rows[-1]
     print(f"{variant:9s} (a) {r['a']:12,.0f}  (b) {r['b']:12,.0f}  (b)/(a) {r['b/a']:.2f}  "
           f"compile a {r['a_compile_s']:.1f} s b {r['b_compile_s']:.1f} s", flush=True)
