@@ -19,6 +19,8 @@
 # CALL_BUDGET_S (560), ROOT (runs/gpu-transfer), SOURCES (results/gpu/sources: committed
 # source-<body>.tgz files, unpacked under ROOT where ROOT lacks the run), MEM (0.15 of the
 # GPU's memory per process),
+# TRAIN_ARGS ("": more training flags for every run of every stage, e.g. "--ll-discount-mode
+# block"; give such runs their own ROOT and SOURCES=none so they don't mix with the default's),
 # TAG ("": appended to the tarballs' names, so that several invocations in one call, e.g. one
 # per seed and ROOT, do not overwrite each other's).
 # Recorded (results/gpu/transfer-*): `ball`; then `ANT_HL_FINETUNE=0 ANT_STEPS=70000000
@@ -50,6 +52,8 @@ LEGS=${LEGS:-1leg}
 LEGS_STEPS=${LEGS_STEPS:-$ANT_STEPS}
 DEADLINE=$(( $(date +%s) + ${CALL_BUDGET_S:-560} ))
 COMMON=(--seed "$SEED" --eval-every "${EVAL_EVERY:-10}" --checkpoint-every "${CKPT_EVERY:-25}")
+read -r -a TRAIN_EXTRA <<< "${TRAIN_ARGS:-}"
+COMMON+=(${TRAIN_EXTRA[@]+"${TRAIN_EXTRA[@]}"})
 export PYTHONUNBUFFERED=1
 mkdir -p "$OUT" "$ROOT"
 
