@@ -8,10 +8,15 @@
 #   sources  the two sources alone, at once: the ball source and ant from scratch (the legs
 #         stage's source), each packed with its newest checkpoint; what a fresh checkout needs
 #         before any transfer (run directories under runs/ are not committed)
+#   frozen  the ball source, then (3 processes at once) damaged-ball from scratch and the two
+#         frozen-HL + fresh-LL transfers, ball -> damaged-ball and ball -> ant: the study's
+#         head-to-head runs in one call (ant from scratch is the ant stage's, not rerun)
 #   legs  ant-1leg (LEGS="3legs 2legs 1leg" for all) from scratch and ant -> ant-<n> with a
 #         frozen HL (needs the ant stage's scratch run as source)
 # Every run of a destination uses the same seed and the same env-step budget as its scratch
-# run. Settings (environment variables): SEED (0), BALL_STEPS (12M), ANT_STEPS (60M),
+# run. Settings (environment variables): SEED (0), BALL_STEPS (12M: the ball source's budget),
+# DAMAGED_STEPS (BALL_STEPS: every damaged-ball run's), ANT_STEPS (60M), ANT_EVAL_EVERY
+# (EVAL_EVERY: updates between evaluations of the frozen stage's ball -> ant run),
 # LEGS_STEPS (ANT_STEPS: the budget of every legs-stage run), LEGS ("1leg"), LEGS_ARGS ("":
 # more training flags for every run of the legs stage, e.g. "--num-envs 4096"), ANT_TRANSFER
 # (1: the ant stage also runs ball -> ant; 0: ant from scratch only), ANT_HL_FINETUNE (1: also
@@ -47,6 +52,7 @@ PY=${PYTHON:-python3}
 ROOT=${ROOT:-runs/gpu-transfer}
 SEED=${SEED:-0}
 BALL_STEPS=${BALL_STEPS:-12000000}
+DAMAGED_STEPS=${DAMAGED_STEPS:-$BALL_STEPS}
 ANT_STEPS=${ANT_STEPS:-60000000}
 LEGS=${LEGS:-1leg}
 LEGS_STEPS=${LEGS_STEPS:-$ANT_STEPS}
@@ -103,14 +109,14 @@ ant_scratch() { go hrljax.train ant/scratch --body ant --total-steps "$ANT_STEPS
 stage_ball() {
   local d=damaged-ball src=(--src ball --dst damaged-ball --ckpt "$ROOT/sources/ball")
   ball_source
-  go hrljax.train $d/scratch --body damaged-ball --total-steps "$BALL_STEPS" &
-  go hrljax.transfer $d/hl-frozen-ll-fresh "${src[@]}" --ll fresh --total-steps "$BALL_STEPS" &
+  go hrljax.train $d/scratch --body damaged-ball --total-steps "$DAMAGED_STEPS" &
+  go hrljax.transfer $d/hl-frozen-ll-fresh "${src[@]}" --ll fresh --total-steps "$DAMAGED_STEPS" &
   go hrljax.transfer $d/hl-frozen-ll-finetune "${src[@]}" --ll finetune \
-    --total-steps "$BALL_STEPS" &
+    --total-steps "$DAMAGED_STEPS" &
   go hrljax.transfer $d/hl-finetune-ll-finetune "${src[@]}" --hl finetune --ll finetune \
-    --total-steps "$BALL_STEPS" &
+    --total-steps "$DAMAGED_STEPS" &
   go hrljax.transfer $d/hl-finetune-ll-fresh "${src[@]}" --hl finetune --ll fresh \
-    --total-steps "$BALL_STEPS" &
+    --total-steps "$DAMAGED_STEPS" &
   wait
   pack ball sources/ball $d
   pack_source ball sources/ball
@@ -136,6 +142,19 @@ stage_sources() {
   pack sources sources/ball ant/scratch
   pack_source ball sources/ball
   pack_source ant ant/scratch
+}
+
+stage_frozen() {
+  local d=damaged-ball src=(--src ball --ckpt "$ROOT/sources/ball")
+  ball_source
+  go hrljax.train $d/scratch --body damaged-ball --total-steps "$DAMAGED_STEPS" &
+  go hrljax.transfer $d/hl-frozen-ll-fresh "${src[@]}" --dst damaged-ball --ll fresh \
+    --total-steps "$DAMAGED_STEPS" &
+  go hrljax.transfer ant/from-ball-hl-frozen "${src[@]}" --dst ant --total-steps "$ANT_STEPS" \
+    --eval-every "${ANT_EVAL_EVERY:-${EVAL_EVERY:-10}}" &
+  wait
+  pack frozen sources/ball $d ant
+  pack_source ball sources/ball
 }
 
 stage_legs() {
@@ -164,7 +183,8 @@ for stage in "$@"; do
     ant) stage_ant ;;
     legs) stage_legs ;;
     sources) stage_sources ;;
-    *) echo "unknown stage $stage (ball, ant, legs, sources)" >&2; exit 2 ;;
+    frozen) stage_frozen ;;
+    *) echo "unknown stage $stage (ball, ant, sources, frozen, legs)" >&2; exit 2 ;;
   esac
 done
 "$PY" - "$ROOT" <<'PY'
