@@ -32,7 +32,12 @@
 # CALL_BUDGET_S=555 ... ball ant` (which finished the three ball-stage runs the first call's
 # budget had stopped, then ran the ant stage until the budget stopped it); then `ANT_TRANSFER=0
 # ANT_STEPS=72000000 LEGS_STEPS=30000000 LEGS=1leg LEGS_ARGS="--num-envs 4096" MEM=0.45
-# EVAL_EVERY=25 CALL_BUDGET_S=575 ... ant legs` (the ant source to 72M, then ant-1leg from it).
+# EVAL_EVERY=25 CALL_BUDGET_S=575 ... ant legs` (the ant source to 72M, then ant-1leg from it);
+# block mode: `ROOT=runs/gpu-block SOURCES=none TRAIN_ARGS="--ll-discount-mode block"
+# BALL_STEPS=32000000 DAMAGED_STEPS=12000000 ANT_STEPS=51200000 EVAL_EVERY=10 ANT_EVAL_EVERY=25
+# MEM=0.3 CALL_BUDGET_S=360 TAG=-block ... frozen` (only the source fitted the budget; it is
+# committed as results/gpu/sources-block/source-ball.tgz: rerun with
+# SOURCES=results/gpu/sources-block and the stage goes straight to the three transfers).
 # Run from the repo root on the GPU machine after the wheel prelude, with $OUT set:
 #   bash experiments/gpu_transfer.sh ball [ant] [legs]
 # Results: $OUT/transfer-<stage>.tgz holds every run directory of ROOT without checkpoints and
