@@ -87,11 +87,14 @@ go() {
     | tr '\r' '\n' | grep --line-buffered -v '%|\|^ *$' | sed -u "s|^|[$name] |"
 }
 
-# pack STAGE DIR...: the runs of DIRs without checkpoints into $OUT/transfer-STAGE.tgz.
+# pack STAGE DIR...: the runs of DIRs without checkpoints into $OUT/transfer-STAGE.tgz (DIRs
+# whose runs never started, e.g. for want of budget, are left out).
 pack() {
-  local stage=$1
+  local stage=$1 dir dirs=()
   shift
-  tar czf "$OUT/transfer-$stage${TAG:-}.tgz" --exclude=checkpoints --exclude=tensorboard -C "$ROOT" "$@"
+  for dir in "$@"; do [[ -d $ROOT/$dir ]] && dirs+=("$dir"); done
+  (( ${#dirs[@]} )) || return 0
+  tar czf "$OUT/transfer-$stage${TAG:-}.tgz" --exclude=checkpoints --exclude=tensorboard -C "$ROOT" "${dirs[@]}"
 }
 
 # pack_source BODY NAME: run ROOT/NAME with its newest checkpoint only, into source-BODY.tgz.
