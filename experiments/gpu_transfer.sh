@@ -62,7 +62,8 @@ ANT_STEPS=${ANT_STEPS:-60000000}
 LEGS=${LEGS:-1leg}
 LEGS_STEPS=${LEGS_STEPS:-$ANT_STEPS}
 DEADLINE=$(( $(date +%s) + ${CALL_BUDGET_S:-560} ))
-COMMON=(--seed "$SEED" --eval-every "${EVAL_EVERY:-10}" --checkpoint-every "${CKPT_EVERY:-25}")
+EVAL_EVERY=${EVAL_EVERY:-10}
+COMMON=(--seed "$SEED" --eval-every "$EVAL_EVERY" --checkpoint-every "${CKPT_EVERY:-25}")
 read -r -a TRAIN_EXTRA <<< "${TRAIN_ARGS:-}"
 COMMON+=(${TRAIN_EXTRA[@]+"${TRAIN_EXTRA[@]}"})
 export PYTHONUNBUFFERED=1
@@ -113,20 +114,27 @@ pack_source() {
 # The two sources, trained the same whichever stage runs them.
 ball_source() { go hrljax.train sources/ball --body ball --total-steps "$BALL_STEPS"; }
 ant_scratch() { go hrljax.train ant/scratch --body ant --total-steps "$ANT_STEPS"; }
+# The damaged-ball runs, the same in the ball and frozen stages: from scratch, and
+# damaged_transfer NAME FLAGS... from the ball source.
+damaged_scratch() {
+  go hrljax.train damaged-ball/scratch --body damaged-ball --total-steps "$DAMAGED_STEPS"
+}
+damaged_transfer() {
+  local name=$1
+  shift
+  go hrljax.transfer "damaged-ball/$name" --src ball --dst damaged-ball --ckpt "$ROOT/sources/ball" \
+    --total-steps "$DAMAGED_STEPS" "$@"
+}
 
 stage_ball() {
-  local d=damaged-ball src=(--src ball --dst damaged-ball --ckpt "$ROOT/sources/ball")
   ball_source
-  go hrljax.train $d/scratch --body damaged-ball --total-steps "$DAMAGED_STEPS" &
-  go hrljax.transfer $d/hl-frozen-ll-fresh "${src[@]}" --ll fresh --total-steps "$DAMAGED_STEPS" &
-  go hrljax.transfer $d/hl-frozen-ll-finetune "${src[@]}" --ll finetune \
-    --total-steps "$DAMAGED_STEPS" &
-  go hrljax.transfer $d/hl-finetune-ll-finetune "${src[@]}" --hl finetune --ll finetune \
-    --total-steps "$DAMAGED_STEPS" &
-  go hrljax.transfer $d/hl-finetune-ll-fresh "${src[@]}" --hl finetune --ll fresh \
-    --total-steps "$DAMAGED_STEPS" &
+  damaged_scratch &
+  damaged_transfer hl-frozen-ll-fresh --ll fresh &
+  damaged_transfer hl-frozen-ll-finetune --ll finetune &
+  damaged_transfer hl-finetune-ll-finetune --hl finetune --ll finetune &
+  damaged_transfer hl-finetune-ll-fresh --hl finetune --ll fresh &
   wait
-  pack ball sources/ball $d
+  pack ball sources/ball damaged-ball
   pack_source ball sources/ball
 }
 
@@ -153,15 +161,13 @@ stage_sources() {
 }
 
 stage_frozen() {
-  local d=damaged-ball src=(--src ball --ckpt "$ROOT/sources/ball")
   ball_source
-  go hrljax.train $d/scratch --body damaged-ball --total-steps "$DAMAGED_STEPS" &
-  go hrljax.transfer $d/hl-frozen-ll-fresh "${src[@]}" --dst damaged-ball --ll fresh \
-    --total-steps "$DAMAGED_STEPS" &
-  go hrljax.transfer ant/from-ball-hl-frozen "${src[@]}" --dst ant --total-steps "$ANT_STEPS" \
-    --eval-every "${ANT_EVAL_EVERY:-${EVAL_EVERY:-10}}" &
+  damaged_scratch &
+  damaged_transfer hl-frozen-ll-fresh --ll fresh &
+  go hrljax.transfer ant/from-ball-hl-frozen --src ball --dst ant --ckpt "$ROOT/sources/ball" \
+    --total-steps "$ANT_STEPS" --eval-every "${ANT_EVAL_EVERY:-$EVAL_EVERY}" &
   wait
-  pack frozen sources/ball $d ant
+  pack frozen sources/ball damaged-ball ant
   pack_source ball sources/ball
 }
 
