@@ -12,7 +12,7 @@ it was. This times (a) and (b) in one process for three ways of running the n ph
     python -m experiments.substeps_ab [--body ant] [--num-envs 4096] [--steps 100] [--reps 5]
         [--out FILE.json]
 
-Each variant replaces the env's physics-step function (its private `_substeps`) in a
+Each variant replaces the env's physics-step function (its `substeps` attribute) in a
 `hrljax.bench` `Bench`, whose own parts (a) and (b) are then compiled and timed, so they are
 exactly the benchmark's; the order is substeps, unrolled, plain, then substeps again, so a
 drift of the machine shows as two different substeps rows.
@@ -55,8 +55,8 @@ VARIANTS = {"substeps": lambda sub: sub, "unrolled": unrolled, "plain": plain}
 def time_variant(bench: Bench, variant: str, num_envs: int) -> dict:
   """env steps/s of `bench`'s parts (a) and (b) with its env's physics steps run as `variant`."""
   env = bench.env
-  original = env._substeps
-  env._substeps = VARIANTS[variant](original)
+  original = env.substeps
+  env.substeps = VARIANTS[variant](original)
   try:
     row = {"variant": variant}
     for part in ("a", "b"):
@@ -67,7 +67,7 @@ def time_variant(bench: Bench, variant: str, num_envs: int) -> dict:
     row["b/a"] = row["b"] / row["a"]
     return row
   finally:
-    env._substeps = original
+    env.substeps = original
 
 
 def main(argv: list[str] | None = None) -> int:

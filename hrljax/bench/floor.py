@@ -43,14 +43,15 @@ class FloorEnv:
   Attributes:
     mj_model: the compiled model.
     mjx_model: the same on the device.
+    substeps: the physics of one env step (`Substeps`).
     action_size: number of actuators.
     n_substeps: physics steps per env step.
   """
 
   def __init__(self, cfg: EnvConfig, walker: Walker):
     self.mj_model = build_floor(cfg, walker)
-    self._substeps = Substeps(self.mj_model, cfg.n_substeps)
-    self.mjx_model = self._substeps.model
+    self.substeps = Substeps(self.mj_model, cfg.n_substeps)
+    self.mjx_model = self.substeps.model
     self.action_size = walker.action_size
     self.n_substeps = cfg.n_substeps
 
@@ -61,4 +62,4 @@ class FloorEnv:
   def physics_step(self, data: mjx.Data, action: jax.Array) -> mjx.Data:
     """`n_substeps` physics steps with controls `action` (action_size,) clipped to [-1, 1], as
     the corridor's (`Substeps`: sensors computed in the last one only)."""
-    return self._substeps(data.replace(ctrl=jnp.clip(action, -1.0, 1.0)))
+    return self.substeps(data.replace(ctrl=jnp.clip(action, -1.0, 1.0)))

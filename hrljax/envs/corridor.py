@@ -167,6 +167,9 @@ class CorridorEnv:
     layouts: which pool reset draws layouts from: 'train' or the held-out 'eval'.
     mj_model: the compiled `mujoco.MjModel`.
     mjx_model: the same model on the device.
+    substeps: the physics of one control step (`Substeps`, `mjx.Data -> mjx.Data`); an
+      experiment may swap in another callable of that signature before anything is traced
+      (`experiments/substeps_ab.py`).
     ray_geomgroup: the 6-entry geom-group mask the rays use.
   """
 
@@ -176,8 +179,8 @@ class CorridorEnv:
     cfg.validate()
     self.cfg, self.walker, self.layouts = cfg, walker, layouts
     self.mj_model = build_model(cfg, walker)
-    self._substeps = Substeps(self.mj_model, cfg.n_substeps)
-    self.mjx_model = self._substeps.model
+    self.substeps = Substeps(self.mj_model, cfg.n_substeps)
+    self.mjx_model = self.substeps.model
     self.ray_geomgroup = ray_geomgroup()
     self._ray_caster = rays.make_caster(self.mj_model, self.ray_geomgroup)
     m = self.mj_model
@@ -282,7 +285,7 @@ class CorridorEnv:
     d = data.replace(ctrl=jnp.clip(action, -1.0, 1.0),
                      mocap_pos=self._place_proxy(data.mocap_pos,
                                                  self.root_pose(data.qpos).pos[0], layout))
-    return self._substeps(d)
+    return self.substeps(d)
 
   def _sync_kinematics(self, d: mjx.Data) -> mjx.Data:
     """Recomputes the positions, COM velocities and position/velocity sensors of `d`'s own qpos
