@@ -3,6 +3,7 @@
 #   make transfer SRC=ball DST=ant [CKPT=run dir] [HL=frozen|finetune] [LL=fresh|finetune] ...
 #   make render  [BODY=ball] [RUN=dir]
 #   make bench   [BODY=ball] [ARGS=...]
+#   make study NAME=<study> [SEEDS="0 1 2 3 4"] [BUDGET_S=540] [ARENA=short] [JOBS=N] [ARGS=...]
 #   make test
 PYTHON ?= python3
 VENV ?= .venv
@@ -11,7 +12,7 @@ STAMP := $(VENV)/.installed-stamp
 
 opt = $(if $($(1)),--$(2) $($(1)))
 TRAIN_FLAGS = $(call opt,BODY,body) $(call opt,AGENT,agent) $(call opt,STEPS,total-steps) \
-              $(call opt,SEED,seed) $(call opt,RUN,run)
+              $(call opt,SEED,seed) $(call opt,SEEDS,seeds) $(call opt,RUN,run)
 
 .PHONY: setup train transfer render bench test clean-venv
 
@@ -31,10 +32,16 @@ transfer: $(STAMP)
 	  $(call opt,HL,hl) $(call opt,LL,ll) $(TRAIN_FLAGS) $(ARGS)
 
 render: $(STAMP)
-	MUJOCO_GL=$${MUJOCO_GL:-egl} $(PY) -m hrljax.render $(call opt,BODY,body) $(call opt,RUN,run) $(ARGS)
+	MUJOCO_GL=$${MUJOCO_GL:-egl} $(PY) -m hrljax.render $(call opt,BODY,body) $(call opt,RUN,run) \
+	  $(call opt,MEMBER,member) $(ARGS)
 
 bench: $(STAMP)
 	$(PY) -m hrljax.bench $(call opt,BODY,body) $(ARGS)
+
+.PHONY: study
+study: $(STAMP)
+	$(PY) -m experiments.study $(NAME) $(call opt,SEEDS,seeds) $(call opt,BUDGET_S,budget-s) \
+	  $(call opt,ARENA,arena) $(call opt,JOBS,jobs) $(if $(ARGS),--args="$(ARGS)")
 
 test: $(STAMP)
 	MUJOCO_GL=$${MUJOCO_GL:-egl} $(PY) -m pytest tests

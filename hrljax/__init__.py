@@ -14,7 +14,8 @@ with _contextlib.redirect_stdout(_io.StringIO()):
   from mujoco import mjx as _mjx  # noqa: F401
 
 
-def load_policy(run_dir: str, deterministic: bool = True):
-  """The trained agent of a run directory; see `hrljax.policy.load_policy`."""
+def load_policy(run_dir: str, deterministic: bool = True, member: int = 0):
+  """The trained agent (population member `member`) of a run directory; see
+  `hrljax.policy.load_policy`."""
   from hrljax.policy import load_policy as _load
-  return _load(run_dir, deterministic)
+  return _load(run_dir, deterministic, member)

@@ -1,4 +1,5 @@
-"""`hrljax.load_policy(run_dir)`: a trained agent that acts in one env, outside training.
+"""`hrljax.load_policy(run_dir, member=0)`: a trained agent (one member of a run's
+population) that acts in one env, outside training.
 
     policy = hrljax.load_policy("runs/hrl-ball-20261213-120000")
     env = make_env(policy.config.body, layouts="eval", config=policy.config.env)
@@ -51,6 +52,7 @@ class Policy:
     update: the update the parameters were saved at.
     action_size: the body's number of actuators.
     deterministic: act greedily (the mode at both levels), as evaluation does.
+    member: the population member these parameters are (0 for a single-seed run).
   """
 
   config: TrainConfig
@@ -59,6 +61,12 @@ class Policy:
   update: int
   action_size: int
   deterministic: bool = True
+  member: int = 0
+
+  @property
+  def seed(self) -> int:
+    """The member's training seed."""
+    return self.config.member_seeds[self.member]
 
   def initial_carry(self) -> PolicyCarry:
     """The carry at an episode's start (a subgoal is chosen at the first step)."""
@@ -88,19 +96,38 @@ def _act_impl(cfg: TrainConfig, action_size: int, deterministic: bool,
 _act_jit = jax.jit(_act_impl, static_argnums=(0, 1, 2))
 
 
-def load_policy(run_dir: str, deterministic: bool = True) -> Policy:
-  """The agent of a run directory's newest checkpoint.
+def load_population(run_dir: str) -> tuple[TrainConfig, checkpoint.Checkpoint, int]:
+  """The config, newest checkpoint (every member, (P, ...) leaves) and the body's action size
+  of a run directory.
 
   Raises:
-    UserError: when `run_dir` is not a run directory or holds no checkpoint.
+    UserError: when `run_dir` is not a run directory or holds no readable checkpoint.
   """
   cfg = load_config(run_dir)
   trainer = make_train(cfg)
   ckpt_dir = f"{run_dir}/{CHECKPOINT_DIR}"
   try:
-    saved = checkpoint.restore(ckpt_dir, checkpoint.like(trainer))
+    saved = checkpoint.restore(ckpt_dir, checkpoint.like(trainer, cfg.population_size))
   except FileNotFoundError as e:
     raise UserError(f"{run_dir} holds no checkpoint yet") from e
-  return Policy(config=cfg, hl_params=saved.hl.params if saved.hl is not None else None,
-                ll_params=saved.ll.params, update=int(saved.update),
-                action_size=trainer.env.action_size, deterministic=deterministic)
+  except ValueError as e:
+    raise UserError(f"cannot read the checkpoint of {run_dir}: {e}") from e
+  return cfg, saved, trainer.env.action_size
+
+
+def load_policy(run_dir: str, deterministic: bool = True, member: int = 0) -> Policy:
+  """The agent of population member `member` (default: the first, or only, seed) in a run
+  directory's newest checkpoint.
+
+  Raises:
+    UserError: when `run_dir` is not a run directory, holds no checkpoint, or has no such
+      member.
+  """
+  cfg, saved, action_size = load_population(run_dir)
+  if not 0 <= member < cfg.population_size:
+    raise UserError(f"{run_dir} has members 0-{cfg.population_size - 1} (seeds "
+                    f"{' '.join(map(str, cfg.member_seeds))}); member {member} does not exist")
+  one = lambda tree: None if tree is None else jax.tree.map(lambda x: x[member], tree)
+  return Policy(config=cfg, hl_params=one(saved.hl.params) if saved.hl is not None else None,
+                ll_params=one(saved.ll.params), update=int(saved.update),
+                action_size=action_size, deterministic=deterministic, member=member)

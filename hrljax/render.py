@@ -65,6 +65,7 @@ class RenderConfig:
     body: the walker (see `hrljax.envs.BODIES`). Default: the run's body, else 'ball'; with
       `run`, it must be the run's body.
     run: a training run's folder: its agent acts on held-out layouts. Default: random actions.
+    member: which population member of the run acts (its index; 0 for a single-seed run).
     arena: the corridor preset. Default: the run's arena, else 'full'.
     seed: seeds the layout, the start pose and the actions.
     steps: control steps (frames) of the video.
@@ -79,6 +80,7 @@ class RenderConfig:
 
   body: str | None = None
   run: str | None = None
+  member: int = 0
   arena: Literal["short", "full"] | None = None
   seed: int = 0
   steps: int = 200
@@ -445,7 +447,7 @@ def make_setup(cfg: RenderConfig) -> Setup:
     return Setup(_resolve(cfg, body, sim), sim, RandomPolicy(sim.env.action_size), False,
                  "random actions")
   try:
-    policy = hrljax.load_policy(cfg.run)
+    policy = hrljax.load_policy(cfg.run, member=cfg.member)
   except (UserError, OSError, ValueError) as e:
     raise ValueError(f"cannot load the agent of run {cfg.run!r}: {_first_line(e)}") from e
   tcfg = policy.config
@@ -454,8 +456,9 @@ def make_setup(cfg: RenderConfig) -> Setup:
   env_cfg = (tcfg.env if cfg.arena is None else
              dataclasses.replace(tcfg.env, arena=ARENAS[cfg.arena]))
   sim = simulator(tcfg.body, env_cfg)
+  which = "" if tcfg.population_size == 1 else f" (member {cfg.member}, seed {policy.seed})"
   return Setup(_resolve(cfg, tcfg.body, sim), sim, policy, tcfg.hierarchical,
-               f"{tcfg.agent} agent of {cfg.run}")
+               f"{tcfg.agent} agent of {cfg.run}{which}")
 
 
 def _first_line(e: Exception) -> str:

@@ -70,9 +70,18 @@ def preparse_arena(argv: list[str]) -> str | None:
 
 
 def parse(argv: list[str], defaults: TrainConfig, prog: str = "hrljax.train") -> TrainArgs:
-  """Parses `argv` into `TrainArgs` on top of `defaults` (tyro; `--help` exits here)."""
-  return tyro.cli(TrainArgs, args=argv, prog=prog,
-                  default=TrainArgs(config=defaults))
+  """Parses `argv` into `TrainArgs` on top of `defaults` (tyro; `--help` exits here).
+
+  `--seeds A B ...` makes a population (its first seed is also written as `seed`); `--seed N`
+  alone makes the population of one, even over defaults that held a population."""
+  args = tyro.cli(TrainArgs, args=argv, prog=prog, default=TrainArgs(config=defaults))
+  flags = {a.split("=")[0] for a in argv}
+  cfg = args.config
+  if "--seeds" in flags and cfg.seeds:
+    cfg = dataclasses.replace(cfg, seed=cfg.seeds[0])
+  elif "--seed" in flags:
+    cfg = dataclasses.replace(cfg, seeds=())
+  return dataclasses.replace(args, config=cfg)
 
 
 def main(argv: list[str]) -> int:

@@ -22,7 +22,8 @@ import jax
 
 from hrljax.envs import BODIES
 from hrljax.hrl.config import AGENTS, TrainConfig
-from hrljax.policy import load_policy
+from hrljax.hrl import population
+from hrljax.policy import load_population
 from hrljax.run import cache, configio, loop
 from hrljax.run.errors import UserError, cli
 from hrljax.train import parse
@@ -83,6 +84,7 @@ def _preparse(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
   p.add_argument("--ckpt")
   p.add_argument("--hl", default="frozen")
   p.add_argument("--ll", default=None)
+  p.add_argument("--src-member", type=int, default=None)
   return p.parse_known_args(argv)
 
 
@@ -96,6 +98,8 @@ Transfers the HL trained on SRC to DST and trains DST's LL from guiding rewards 
   --hl MODE          frozen (default) or finetune
   --ll MODE          fresh (default for hrl) or finetune (source LL; sizes must match;
                      default for flat agents)
+  --src-member J     every member starts from the source's member J (default: member i of
+                     the transfer from source member i; the seeds default to the source's)
 The remaining flags are those of `python -m hrljax.train --help`; they default to the source
 run's values (seed, total steps, num envs, PPO settings ...)."""
 
@@ -118,7 +122,7 @@ def _requested_agent(rest: list[str]) -> str:
 
 def plan(argv: list[str]):
   """Resolves a transfer request into (src_dir, src_cfg, dst_cfg, hl_mode, ll_mode, run_dir,
-  time budget).
+  time budget, source member or None).
 
   Raises:
     UserError: on any bad request, with a one-line message.
@@ -155,7 +159,23 @@ def plan(argv: list[str]):
     raise UserError(f"the transfer's agent {dst.agent} differs from the source's {src.agent}")
   tag = f"from-{known.src}-hl-{known.hl}-ll-{ll_mode}" if hierarchical else f"from-{known.src}"
   run_dir = args.run or loop.default_run_dir(dst, tag=tag)
-  return src_dir, src, dst, known.hl, ll_mode, run_dir, args.time_budget_s
+  j = known.src_member
+  if j is not None and not 0 <= j < src.population_size:
+    raise UserError(f"--src-member {j}: the source {src_dir} has members 0-"
+                    f"{src.population_size - 1}")
+  if j is None and dst.population_size != src.population_size:
+    raise UserError(f"the source {src_dir} has {src.population_size} member(s) and the transfer "
+                    f"{dst.population_size}: give as many seeds, or --src-member J to start "
+                    f"every member from source member J")
+  return src_dir, src, dst, known.hl, ll_mode, run_dir, args.time_budget_s, j
+
+
+def source_params(saved_params, src_member: int | None, size: int):
+  """The (P, ...) initial parameters of a transfer's members: source member i for member i,
+  or source member `src_member` for all."""
+  if src_member is None:
+    return saved_params
+  return population.repeat(population.member(saved_params, src_member), size)
 
 
 def main(argv: list[str]) -> int:
@@ -163,20 +183,24 @@ def main(argv: list[str]) -> int:
     print(HELP)
     return 0
   cache.enable()
-  src_dir, src, dst, hl_mode, ll_mode, run_dir, budget = plan(argv)
-  source = load_policy(src_dir)
-  hl = source.hl_params
+  src_dir, src, dst, hl_mode, ll_mode, run_dir, budget, src_member = plan(argv)
+  _, saved, _ = load_population(src_dir)
+  size = dst.population_size
+  hl = source_params(saved.hl.params, src_member, size) if saved.hl is not None else None
   ll = None
   if ll_mode == "finetune":
     from hrljax.hrl.train import make_train
     fresh_ll = jax.eval_shape(lambda k: make_train(dst).init_params(k)[1], jax.random.PRNGKey(0))
     sizes = lambda tree: [x.shape for x in jax.tree.leaves(tree)]
-    if sizes(fresh_ll) != sizes(source.ll_params):
+    if sizes(fresh_ll) != sizes(population.member(saved.ll.params, 0)):
       raise UserError(f"LL=finetune needs equal LL observation and action sizes; {src.body} and "
                       f"{dst.body} differ: use LL=fresh")
-    ll = source.ll_params
-  info = {"source_run": src_dir, "source_update": source.update, "src": src.body,
-          "dst": dst.body, "hl": hl_mode if src.hierarchical else None, "ll": ll_mode}
+    ll = source_params(saved.ll.params, src_member, size)
+  info = {"source_run": src_dir, "source_update": int(saved.update), "src": src.body,
+          "dst": dst.body, "hl": hl_mode if src.hierarchical else None, "ll": ll_mode,
+          "source_seeds": list(src.member_seeds),
+          "source_members": ([src_member] * size if src_member is not None
+                             else list(range(size)))}
   loop.train(dst, run_dir, hl=hl, ll=ll, source=info, time_budget_s=budget)
   return 0
 

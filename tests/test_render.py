@@ -92,7 +92,7 @@ def fake_run(tmp_path, monkeypatch):
   run = tmp_path / "run"
   run.mkdir()
   loaded = []
-  monkeypatch.setattr(hrljax, "load_policy", lambda d: loaded.append(d) or FakePolicy(),
+  monkeypatch.setattr(hrljax, "load_policy", lambda d, member=0: loaded.append(d) or FakePolicy(),
                       raising=False)
   yield str(run)
   assert loaded == [str(run)]

@@ -81,7 +81,9 @@ class TrainConfig:
     body: the walker (see `hrljax.envs.BODIES`).
     agent: one of `AGENTS`.
     env: the environment, arena included (the CLI's `--arena` picks its preset).
-    seed: seeds parameters, env keys and layouts drawn.
+    seed: seeds parameters, env keys and layouts drawn (a population of one).
+    seeds: a population: one member per seed, trained side by side in one jitted step
+      (empty: the population of one `seed`).
     total_steps: env steps (control steps over all envs) to train for.
     num_envs: parallel envs.
     k: LL steps per HL decision.
@@ -106,6 +108,7 @@ class TrainConfig:
   agent: Literal["hrl", "flat", "flat-minimap", "hrl-noguide"] = "hrl"
   env: EnvConfig = EnvConfig()
   seed: int = 0
+  seeds: tuple[int, ...] = ()
   total_steps: int = 2_000_000
   num_envs: int = 64
   k: int = 10
@@ -121,6 +124,16 @@ class TrainConfig:
   eval_every: int = 20
   eval_envs: int = 32
   checkpoint_every: int = 50
+
+  @property
+  def member_seeds(self) -> tuple[int, ...]:
+    """The seed of each population member."""
+    return self.seeds or (self.seed,)
+
+  @property
+  def population_size(self) -> int:
+    """Members trained side by side."""
+    return len(self.member_seeds)
 
   @property
   def unroll_length(self) -> int:
@@ -159,6 +172,9 @@ class TrainConfig:
       raise ValueError(f"unknown body {self.body!r}; valid bodies: {', '.join(BODIES)}")
     if self.agent not in AGENTS:
       raise ValueError(f"unknown agent {self.agent!r}; valid agents: {', '.join(AGENTS)}")
+    if len(set(self.member_seeds)) != len(self.member_seeds):
+      raise ValueError(f"seeds repeat: {' '.join(map(str, self.seeds))}; members of one "
+                       f"population need distinct seeds")
     if self.hl_warmup_steps < 0:
       raise ValueError(f"hl_warmup_steps must be >= 0, got {self.hl_warmup_steps}")
     for name in ("num_envs", "k", "blocks_per_rollout", "total_steps", "eval_envs",

@@ -19,7 +19,7 @@ from hrljax.envs import make_env
 from hrljax.envs.corridor import CorridorEnv
 from hrljax.hrl import networks, ppo, targets
 from hrljax.hrl.agent import HighLevel, LevelParams, LowLevel
-from hrljax.hrl.config import TrainConfig
+from hrljax.hrl.config import N_SUBGOALS, TrainConfig
 from hrljax.hrl.losses import PPOTerms
 from hrljax.hrl.rollout import Block, Carry, Rollout
 
@@ -76,16 +76,29 @@ class EvalMetrics:
     episode_return: (E,) task return of each env's episode.
     success: (E,) whether it reached the goal.
     length: (E,) its length in env steps.
+    x_reached: (E,) the furthest x the walker reached, metres.
+    subgoal_counts: (E, 8) how many of the episode's blocks asked for each subgoal direction
+      (flat agents: all zeros).
+    guide_per_block: (E,) the mean guiding reward summed over a block (Eq. (1) per block).
   """
 
   episode_return: jax.Array
   success: jax.Array
   length: jax.Array
+  x_reached: jax.Array
+  subgoal_counts: jax.Array
+  guide_per_block: jax.Array
 
 
 def _zero_terms() -> PPOTerms:
   z = jnp.zeros(())
   return PPOTerms(total=z, policy=z, value=z, entropy=z, approx_kl=z, clip_fraction=z)
+
+
+def _strong(tree):
+  """`tree` with every weak type made strong (same dtypes): what a checkpoint restores, so that a
+  fresh state and a restored one share one compiled update."""
+  return jax.tree.map(lambda x: jnp.asarray(x, dtype=jnp.asarray(x).dtype), tree)
 
 
 def _flatten(tree, axes: int):
@@ -141,7 +154,7 @@ class Trainer:
     hl_state = (ppo.LevelState(params=hl, opt_state=ppo.make_optimizer(self.cfg.hl).init(hl.nets))
                 if self.cfg.hierarchical else None)
     ll_state = ppo.LevelState(params=ll, opt_state=ppo.make_optimizer(self.cfg.ll).init(ll.nets))
-    return hl_state, ll_state
+    return _strong(hl_state), _strong(ll_state)
 
   def init(self, key: jax.Array, hl: LevelParams | None = None,
            ll: LevelParams | None = None) -> TrainState:
@@ -237,9 +250,17 @@ class Trainer:
     n_blocks = math.ceil(cfg.env.time_limit / cfg.k)
     _, blocks = rollout.run(hl, ll, carry, n_blocks, deterministic=True, restart=False)
     s = blocks.ll
+    ran = s.valid[:, 0]
+    n_ran = jnp.maximum(jnp.sum(ran, axis=0), 1)
+    chosen = jax.nn.one_hot(blocks.decision.subgoal, N_SUBGOALS) * ran[..., None]
+    x = jnp.where(s.valid, s.pos[..., 0], -jnp.inf)
     return EvalMetrics(episode_return=jnp.sum(s.task_reward, axis=(0, 1)),
                        success=jnp.any(s.success, axis=(0, 1)),
-                       length=jnp.sum(s.valid, axis=(0, 1)))
+                       length=jnp.sum(s.valid, axis=(0, 1)),
+                       x_reached=jnp.max(x, axis=(0, 1)),
+                       subgoal_counts=(jnp.sum(chosen, axis=0) if cfg.hierarchical
+                                       else jnp.zeros_like(chosen[0])),
+                       guide_per_block=jnp.sum(s.guide_reward, axis=(0, 1)) / n_ran)
 
 
 def make_train(cfg: TrainConfig) -> Trainer:

@@ -1,14 +1,15 @@
 """The training loop of `make train` and `make transfer`: a run directory around the pure,
-jitted `Trainer.update`, with evaluation on held-out layouts, checkpoints, metrics and plots.
+jitted `Population.update` (one or several seeds), with evaluation on held-out layouts, checkpoints, metrics and plots.
 
 Run directory:
   config.json           the full `TrainConfig`
   source.json           (transfer only) where the initial parameters came from
   checkpoints/<update>/ orbax checkpoints (the newest `checkpoint.KEEP`)
-  metrics.jsonl         one record per update ('train') and per evaluation ('eval')
-  tensorboard/          the same scalars for TensorBoard
-  learning_curve.png    return and success against env steps
-  summary.json          the final evaluation, throughput and device
+  metrics.jsonl         one record per member and update ('train') and per member and
+                        evaluation ('eval'), each with its `member` index
+  tensorboard/          the same scalars for TensorBoard, one folder per member
+  learning_curve.png    return and success against env steps (members and their mean)
+  summary.json          the final evaluation per member and over the population, throughput
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ import numpy as np
 
 from hrljax.hrl.agent import LevelParams
 from hrljax.hrl.config import TrainConfig
+from hrljax.hrl.population import Population
 from hrljax.hrl.train import Trainer, TrainState, make_train
 from hrljax.run import checkpoint, configio, metrics, plots
 from hrljax.run.errors import UserError
@@ -103,9 +105,10 @@ def _check_resumable(run_dir: str) -> None:
 
 @dataclasses.dataclass(frozen=True)
 class Compiled:
-  """A config's trainer and its jitted functions."""
+  """A config's trainer, its population and the population's jitted functions."""
 
   trainer: Trainer
+  population: Population
   init: Any
   restart: Any
   update: Any
@@ -115,45 +118,86 @@ class Compiled:
 @functools.lru_cache(maxsize=4)
 def _compiled(cfg: TrainConfig) -> Compiled:
   trainer = make_train(cfg)
-  return Compiled(trainer=trainer, init=jax.jit(trainer.init), restart=jax.jit(trainer.restart),
-                  update=jax.jit(trainer.update, donate_argnums=0),
-                  evaluate=jax.jit(trainer.evaluate_params))
+  pop = Population(trainer, cfg.population_size)
+  return Compiled(trainer=trainer, population=pop, init=jax.jit(pop.init),
+                  restart=jax.jit(pop.restart), update=jax.jit(pop.update, donate_argnums=0),
+                  evaluate=jax.jit(pop.evaluate_params))
 
 
 def compiled(cfg: TrainConfig) -> Compiled:
-  """The trainer and jitted functions of `cfg`, shared by every run in this process whose
-  config differs at most in `RESUMABLE_CHANGES` (which the traced functions never read)."""
-  return _compiled(dataclasses.replace(cfg, **{f: getattr(TrainConfig, f)
-                                               for f in RESUMABLE_CHANGES}))
+  """The trainer and jitted population functions of `cfg`, shared by every run in this process
+  whose config differs at most in `RESUMABLE_CHANGES` and in the members' seeds (which the
+  traced functions never read: the keys are their arguments), not in how many there are."""
+  key = dataclasses.replace(cfg, seed=0, seeds=tuple(range(cfg.population_size)),
+                            **{f: getattr(TrainConfig, f) for f in RESUMABLE_CHANGES})
+  return _compiled(key)
+
+
+def member_keys(seeds: tuple[int, ...], offset: int = 0) -> jax.Array:
+  """(P, 2) the training keys `PRNGKey(seed + offset)` of a population's members."""
+  return jnp.stack([jax.random.PRNGKey(s + offset) for s in seeds])
+
+
+EVAL_KEY_OFFSET = 1_000_003
+"""A member's evaluation keys come from `PRNGKey(seed + EVAL_KEY_OFFSET)`, folded with the update."""
 
 
 def _checkpoint_of(state: TrainState) -> checkpoint.Checkpoint:
   return checkpoint.Checkpoint(hl=state.hl, ll=state.ll, rng=state.rng, update=state.update)
 
 
-def _eval_scalars(ev) -> dict[str, float]:
-  ev = jax.device_get(ev)
-  return {"return": float(np.mean(ev.episode_return)),
-          "success": float(np.mean(ev.success)),
-          "length": float(np.mean(ev.length)),
-          "return_std": float(np.std(ev.episode_return))}
+EAST_POINTING = (7, 0, 1)
+"""The subgoals with a positive x component (south-east, east, north-east): the way to the goal
+when no wall is in it."""
+
+
+def _eval_scalars(ev, i: int) -> dict[str, float]:
+  """Member `i`'s evaluation as scalars: return, success and length as before populations, and
+  what its HL asked for: the share of blocks per subgoal direction (`subgoal_0` east ...
+  counter-clockwise), the entropy of that histogram (nats; log 8 = 2.08 is uniform), the share
+  of blocks asking for a direction that is not east-pointing, the guiding reward per block
+  and the x reached (means over envs)."""
+  counts = ev.subgoal_counts[i].sum(axis=0)
+  share = counts / max(counts.sum(), 1)
+  nonzero = share[share > 0]
+  out = {"return": float(np.mean(ev.episode_return[i])),
+         "success": float(np.mean(ev.success[i])),
+         "length": float(np.mean(ev.length[i])),
+         "return_std": float(np.std(ev.episode_return[i])),
+         "x_reached": float(np.mean(ev.x_reached[i])),
+         "guide_per_block": float(np.mean(ev.guide_per_block[i]))}
+  if counts.sum():
+    out.update({f"subgoal_{j}": float(v) for j, v in enumerate(share)})
+    out["subgoal_entropy"] = float(-np.sum(nonzero * np.log(nonzero)))
+    out["non_east_share"] = float(1 - share[list(EAST_POINTING)].sum())
+  return out
 
 
 class _Window:
-  """Training-episode statistics accumulated between progress reports."""
+  """Training-episode statistics of each member accumulated between evaluations."""
 
-  def __init__(self):
-    self.episodes = self.returns = self.successes = 0.0
+  def __init__(self, size: int):
+    self.episodes = np.zeros(size)
+    self.returns = np.zeros(size)
+    self.successes = np.zeros(size)
 
   def add(self, m) -> None:
-    self.episodes += float(m.episodes)
-    self.returns += float(m.return_sum)
-    self.successes += float(m.success_sum)
+    self.episodes += np.asarray(m.episodes)
+    self.returns += np.asarray(m.return_sum)
+    self.successes += np.asarray(m.success_sum)
 
-  def scalars(self) -> dict[str, float]:
-    n = self.episodes
-    return {"episodes": n, "episode_return": self.returns / n if n else float("nan"),
-            "success": self.successes / n if n else float("nan")}
+  def scalars(self, i: int) -> dict[str, float]:
+    n = self.episodes[i]
+    return {"episodes": float(n),
+            "episode_return": float(self.returns[i] / n) if n else float("nan"),
+            "success": float(self.successes[i] / n) if n else float("nan")}
+
+  def mean(self) -> tuple[float, float]:
+    """(return, success) over every member's episodes in the window (nan when none ended)."""
+    n = self.episodes.sum()
+    if not n:
+      return float("nan"), float("nan")
+    return float(self.returns.sum() / n), float(self.successes.sum() / n)
 
 
 def _finished_summary(run_dir: str, cfg: TrainConfig,
@@ -168,17 +212,55 @@ def _finished_summary(run_dir: str, cfg: TrainConfig,
   return summary if summary.get("complete") else None
 
 
+def _start_state(cfg: TrainConfig, fns: Compiled, ckpt_dir: str, saved_update: int | None,
+                 hl: LevelParams | None, ll: LevelParams | None, log) -> TrainState:
+  """A fresh population state, or the one of the newest checkpoint (episodes restarted)."""
+  state = fns.init(member_keys(cfg.member_seeds), hl, ll)
+  if saved_update is None:
+    return state
+  try:
+    saved = checkpoint.restore(ckpt_dir, _checkpoint_of(state), saved_update)
+  except ValueError as e:
+    raise UserError(str(e)) from e
+  log(f"resuming {os.path.dirname(ckpt_dir)} at update {int(saved.update)}")
+  return fns.restart(TrainState(hl=saved.hl, ll=saved.ll, carry=state.carry, rng=saved.rng,
+                                update=saved.update))
+
+
+def _summary(run_dir: str, cfg: TrainConfig, updates: int, wall: float, timed: int,
+             train_time: float, first_call: float | None,
+             last_eval: list[dict[str, float]]) -> dict[str, Any]:
+  """The run's summary: per member and over the population (see `population_summary`)."""
+  per_update = cfg.steps_per_update
+  members = metrics.member_summaries(metrics.read(run_dir), cfg.member_seeds)
+  for m, ev in zip(members, last_eval):
+    m["final_eval"] = ev
+  rate = timed * per_update / train_time if train_time else None
+  return {"run_dir": run_dir, "agent": cfg.agent, "body": cfg.body,
+          "seeds": list(cfg.member_seeds), "updates": updates,
+          "complete": updates >= cfg.num_updates, "env_steps": updates * per_update,
+          "population_env_steps": updates * per_update * cfg.population_size,
+          "device": jax.devices()[0].device_kind, "wall_seconds": wall,
+          "train_steps_per_sec": rate,
+          "population_steps_per_sec": rate * cfg.population_size if rate else None,
+          "first_update_seconds": first_call,
+          "final_eval": metrics.mean_of(last_eval), "members": members,
+          "aggregate": metrics.aggregate(members)}
+
+
 def train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None = None,
           ll: LevelParams | None = None, source: dict | None = None,
           time_budget_s: float | None = None, log=print) -> dict[str, Any]:
-  """Trains (or resumes) the run in `run_dir` to `cfg.total_steps` env steps.
+  """Trains (or resumes) the population run in `run_dir` to `cfg.total_steps` env steps per
+  member.
 
   Args:
-    cfg: the run's config.
+    cfg: the run's config (`cfg.member_seeds` are its members).
     run_dir: its directory; an existing run of the same config is resumed (one already
       complete is left untouched and its summary returned).
-    hl: initial HL parameters and normaliser (transfer); ignored on resume.
-    ll: initial LL parameters and normaliser (transfer); ignored on resume.
+    hl: initial HL parameters and normaliser of every member, (P, ...) (transfer); ignored on
+      resume.
+    ll: initial LL parameters and normaliser, (P, ...) (transfer); ignored on resume.
     source: what `hl`/`ll` came from, written to `source.json` (transfer).
     time_budget_s: stop (evaluated and checkpointed, resumable) after the first update that
       ends this many seconds after the call, setup and compiles included, e.g. to fit a
@@ -198,35 +280,34 @@ def train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None = None,
         f"(a larger --total-steps trains it further)")
     return finished
   fns = compiled(cfg)
-  restart, update, evaluate = fns.restart, fns.update, fns.evaluate
-  state = fns.init(jax.random.PRNGKey(cfg.seed), hl, ll)
-  if saved_update is not None:
-    saved = checkpoint.restore(ckpt_dir, _checkpoint_of(state), saved_update)
-    state = restart(TrainState(hl=saved.hl, ll=saved.ll, carry=state.carry, rng=saved.rng,
-                               update=saved.update))
-    log(f"resuming {run_dir} at update {int(saved.update)}")
+  state = _start_state(cfg, fns, ckpt_dir, saved_update, hl, ll, log)
   start = int(state.update)
-  eval_key = jax.random.PRNGKey(cfg.seed + 1_000_003)
-  per_update = cfg.steps_per_update
-  log(f"run {run_dir}: {cfg.agent} on {cfg.body}, {cfg.num_envs} envs, "
+  size, per_update = cfg.population_size, cfg.steps_per_update
+  eval_keys = member_keys(cfg.member_seeds, EVAL_KEY_OFFSET)
+  members = "" if size == 1 else f"{size} members (seeds {' '.join(map(str, cfg.member_seeds))}), "
+  log(f"run {run_dir}: {cfg.agent} on {cfg.body}, {members}{cfg.num_envs} envs, "
       f"{cfg.num_updates} updates of {per_update} env steps on {jax.devices()[0].device_kind}")
-  record = metrics.MetricsLog(run_dir, start)
+  record = metrics.MetricsLog(run_dir, start, size)
   bar = metrics.Progress(cfg.num_updates * per_update, start * per_update,
-                         f"{cfg.agent}-{cfg.body}")
-  window, last_eval = _Window(), {}
+                         f"{cfg.agent}-{cfg.body}" + (f" x{size}" if size > 1 else ""))
+  window, last_eval = _Window(size), [{} for _ in range(size)]
+  shown = {"ret": float("nan"), "succ": float("nan")}
   train_time, first_call_end = 0.0, None
 
-  def run_eval(u: int) -> dict[str, float]:
+  def run_eval(u: int) -> list[dict[str, float]]:
     hl_p = state.hl.params if state.hl is not None else None
-    scalars = _eval_scalars(evaluate(hl_p, state.ll.params, jax.random.fold_in(eval_key, u)))
-    record.write("eval", u, u * per_update, scalars)
+    keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(eval_keys, u)
+    ev = jax.device_get(fns.evaluate(hl_p, state.ll.params, keys))
+    scalars = [_eval_scalars(ev, i) for i in range(size)]
+    for i, sc in enumerate(scalars):
+      record.write("eval", u, u * per_update, sc, member=i)
     plots.learning_curve(run_dir, f"{cfg.agent} on {cfg.body} ({os.path.basename(run_dir)})")
+    succ = [sc["success"] for sc in scalars]
+    spread = "" if size == 1 else f" (members {100 * min(succ):.0f}-{100 * max(succ):.0f}%)"
     bar.write(f"update {u}  env steps {u * per_update:,}  held-out return "
-              f"{scalars['return']:.1f}  success {100 * scalars['success']:.0f}%")
+              f"{np.mean([sc['return'] for sc in scalars]):.1f}  success "
+              f"{100 * np.mean(succ):.0f}%{spread}")
     return scalars
-
-  def save(s: TrainState) -> None:
-    checkpoint.save(ckpt_dir, _checkpoint_of(s))
 
   u = start
   try:
@@ -234,7 +315,7 @@ def train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None = None,
       last_eval = run_eval(0)
     while u < cfg.num_updates:
       t0 = time.time()
-      state, m = update(state)
+      state, m = fns.update(state)
       m = jax.device_get(m)
       dt = time.time() - t0
       if first_call_end is None:
@@ -243,20 +324,25 @@ def train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None = None,
         train_time += dt
       u += 1
       window.add(m)
-      scalars = {**metrics.flat_scalars(m), **window.scalars(), "seconds": dt,
-                 "steps_per_sec": per_update / dt}
-      record.write("train", u, u * per_update, scalars)
-      bar.advance(per_update, ret=window.scalars()["episode_return"],
-                  succ=window.scalars()["success"],
-                  eval_succ=last_eval.get("success", float("nan")))
+      speed = {"seconds": dt, "steps_per_sec": per_update / dt,
+               "population_steps_per_sec": size * per_update / dt}
+      for i in range(size):
+        scalars = {**metrics.flat_scalars(jax.tree.map(lambda x: x[i], m)),
+                   **window.scalars(i), **speed}
+        record.write("train", u, u * per_update, scalars, member=i)
+      ret, succ = window.mean()
+      if np.isfinite(ret):
+        shown = {"ret": ret, "succ": succ}
+      bar.advance(per_update, **shown,
+                  eval_succ=float(np.mean([e.get("success", np.nan) for e in last_eval])))
       out_of_time = time_budget_s is not None and time.time() - t_start > time_budget_s
       last = u == cfg.num_updates or out_of_time
       if u % cfg.eval_every == 0 or last:
         last_eval = run_eval(u)
-        window = _Window()
+        window = _Window(size)
       if u % cfg.checkpoint_every == 0 or last:
-        save(state)
-        state = restart(state)
+        checkpoint.save(ckpt_dir, _checkpoint_of(state))
+        state = fns.restart(state)
       if out_of_time:
         log(f"time budget of {time_budget_s:.0f} s spent at update {u}; resume with "
             f"RUN={run_dir}")
@@ -270,15 +356,14 @@ def train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None = None,
     raise
   bar.close()
   record.close()
-  timed = max(u - start - 1, 0)
-  summary = {"run_dir": run_dir, "agent": cfg.agent, "body": cfg.body, "updates": u,
-             "complete": u >= cfg.num_updates,
-             "env_steps": u * per_update, "device": jax.devices()[0].device_kind,
-             "wall_seconds": time.time() - t_start,
-             "train_steps_per_sec": timed * per_update / train_time if train_time else None,
-             "first_update_seconds": first_call_end, "final_eval": last_eval}
-  with open(os.path.join(run_dir, SUMMARY_FILE), "w") as f:
+  summary = _summary(run_dir, cfg, u, time.time() - t_start, max(u - start - 1, 0), train_time,
+                     first_call_end, last_eval)
+  tmp = os.path.join(run_dir, SUMMARY_FILE + ".tmp")
+  with open(tmp, "w") as f:
     json.dump(summary, f, indent=2)
-  log(f"done: {u * per_update:,} env steps; held-out return {last_eval.get('return', 0):.1f}, "
-      f"success {100 * last_eval.get('success', 0):.0f}%; curve {run_dir}/{plots.CURVE_FILE}")
+  os.replace(tmp, os.path.join(run_dir, SUMMARY_FILE))
+  fe = summary["final_eval"]
+  log(f"done: {u * per_update:,} env steps{' per member' if size > 1 else ''}; held-out return "
+      f"{fe.get('return', 0):.1f}, success {100 * fe.get('success', 0):.0f}%"
+      + ("" if size == 1 else " (mean over members)") + f"; curve {run_dir}/{plots.CURVE_FILE}")
   return summary

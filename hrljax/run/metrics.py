@@ -1,5 +1,7 @@
-"""What a run records: one JSON line per update and per evaluation in `metrics.jsonl`, the same
-scalars in TensorBoard, and a tqdm progress bar with steps, steps/s, return, success and ETA."""
+"""What a run records: one JSON line per member and update and per member and evaluation in
+`metrics.jsonl`, the same scalars in TensorBoard (one folder per member), and a tqdm progress
+bar with steps, steps/s, return, success and ETA; and what the records say per member and over
+a population (first env steps at a success level, aggregates)."""
 
 from __future__ import annotations
 
@@ -24,6 +26,10 @@ def flat_scalars(tree: Any, prefix: str = "") -> dict[str, float]:
   return out
 
 
+LEVELS = (0.5, 0.9)
+"""Held-out success levels whose first env step every summary reports."""
+
+
 def read(run_dir: str) -> list[dict]:
   """Every record of a run's metrics file (empty when there is none)."""
   path = os.path.join(run_dir, METRICS_FILE)
@@ -33,11 +39,73 @@ def read(run_dir: str) -> list[dict]:
     return [json.loads(line) for line in f if line.strip()]
 
 
-class MetricsLog:
-  """Appends records to `metrics.jsonl` and TensorBoard; on resume from update `start`, drops
-  the records of later updates (written after the checkpoint that is resumed)."""
+def member_of(record: dict) -> int:
+  """A record's population member (records of single-seed runs before populations: 0)."""
+  return record.get("member", 0)
 
-  def __init__(self, run_dir: str, start: int):
+
+def evals(records: list[dict], member: int) -> list[dict]:
+  """One member's evaluation records, in order."""
+  return [r for r in records if r["kind"] == "eval" and member_of(r) == member]
+
+
+def members(records: list[dict]) -> list[int]:
+  """The member indices that have records."""
+  return sorted({member_of(r) for r in records})
+
+
+def first_reaching(records: list[dict], level: float) -> int | None:
+  """The env steps of the first evaluation record with success >= `level` (None: never)."""
+  return next((r["env_steps"] for r in records if r["success"] >= level), None)
+
+
+def member_summaries(records: list[dict], seeds: tuple[int, ...]) -> list[dict[str, Any]]:
+  """Per member: its seed, the first env steps at each of `LEVELS` and its last evaluation."""
+  out = []
+  for i, seed in enumerate(seeds):
+    ev = evals(records, i)
+    row = {"member": i, "seed": seed}
+    row.update({f"steps_to_{round(100 * lv)}": first_reaching(ev, lv) for lv in LEVELS})
+    row["final_eval"] = {k: ev[-1][k] for k in ("return", "success", "length")} if ev else {}
+    out.append(row)
+  return out
+
+
+def _stats(values: list[float]) -> dict[str, float | None]:
+  if not values:
+    return {"mean": None, "std": None, "min": None, "max": None}
+  a = np.asarray(values, dtype=float)
+  return {"mean": float(a.mean()), "std": float(a.std()), "min": float(a.min()),
+          "max": float(a.max())}
+
+
+def aggregate(rows: list[dict[str, Any]]) -> dict[str, Any]:
+  """Mean, std, min and max over members of the final success and return and of the first
+  env steps at each of `LEVELS` (over the members that reached it; `reached` counts them)."""
+  out = {"members": len(rows)}
+  for name in ("success", "return"):
+    out[f"final_{name}"] = _stats([r["final_eval"][name] for r in rows if r["final_eval"]])
+  for lv in LEVELS:
+    key = f"steps_to_{round(100 * lv)}"
+    reached = [r[key] for r in rows if r[key] is not None]
+    out[key] = {**_stats(reached), "reached": len(reached)}
+  return out
+
+
+def mean_of(scalars: list[dict[str, float]]) -> dict[str, float]:
+  """The member mean of each field of per-member scalar dicts (empty dicts are left out)."""
+  present = [s for s in scalars if s]
+  if not present:
+    return {}
+  return {k: float(np.mean([s[k] for s in present])) for k in present[0]}
+
+
+class MetricsLog:
+  """Appends records to `metrics.jsonl` and TensorBoard (`tensorboard/member-<i>/`, so that
+  TensorBoard overlays the members); on resume from update `start`, drops the records of
+  later updates (written after the checkpoint that is resumed)."""
+
+  def __init__(self, run_dir: str, start: int, size: int = 1):
     self.path = os.path.join(run_dir, METRICS_FILE)
     kept = [r for r in read(run_dir) if r["update"] <= start]
     tmp = self.path + ".tmp"
@@ -45,20 +113,24 @@ class MetricsLog:
       f.writelines(json.dumps(r) + "\n" for r in kept)
     os.replace(tmp, self.path)
     self._file = open(self.path, "a")
-    self._tb = SummaryWriter(os.path.join(run_dir, "tensorboard"), purge_step=start + 1)
+    self._tb = [SummaryWriter(os.path.join(run_dir, "tensorboard", f"member-{i}"),
+                              purge_step=start + 1) for i in range(size)]
 
-  def write(self, kind: str, update: int, env_steps: int, scalars: dict[str, float]) -> None:
-    """One record of `kind` ('train' or 'eval')."""
-    record = {"kind": kind, "update": update, "env_steps": env_steps, **scalars}
+  def write(self, kind: str, update: int, env_steps: int, scalars: dict[str, float],
+            member: int = 0) -> None:
+    """One record of `kind` ('train' or 'eval') for population member `member`."""
+    record = {"kind": kind, "update": update, "env_steps": env_steps, "member": member,
+              **scalars}
     self._file.write(json.dumps(record) + "\n")
     self._file.flush()
     for name, value in scalars.items():
       if np.isfinite(value):
-        self._tb.add_scalar(f"{kind}/{name}", value, env_steps)
+        self._tb[member].add_scalar(f"{kind}/{name}", value, env_steps)
 
   def close(self) -> None:
     self._file.close()
-    self._tb.close()
+    for tb in self._tb:
+      tb.close()
 
 
 class Progress:

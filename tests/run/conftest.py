@@ -26,3 +26,14 @@ def source_run(tmp_path_factory) -> str:
   run_dir = str(tmp_path_factory.mktemp("runs") / "hrl-ball-source")
   loop.train(tiny_config(), run_dir, log=lambda *_: None)
   return run_dir
+
+
+POPULATION_SEEDS = (0, 3)
+
+
+@pytest.fixture(scope="session")
+def population_source(tmp_path_factory) -> str:
+  """A finished two-update HRL population run of ball, seeds 0 and 3."""
+  run_dir = str(tmp_path_factory.mktemp("runs") / "hrl-ball-population")
+  loop.train(tiny_config(seeds=POPULATION_SEEDS), run_dir, log=lambda *_: None)
+  return run_dir

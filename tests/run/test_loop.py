@@ -8,6 +8,7 @@ import jax
 import numpy as np
 import pytest
 
+from hrljax.hrl import population
 from hrljax.hrl.train import make_train
 from hrljax.run import checkpoint, loop, metrics
 from hrljax.run.errors import UserError
@@ -39,7 +40,9 @@ def test_run_directory_holds_everything(source_run):
   assert all(r["env_steps"] == 80 * r["update"] for r in records)
   summary = json.load(open(os.path.join(source_run, "summary.json")))
   assert summary["env_steps"] == 160 and summary["complete"]
-  assert 0.0 <= summary["final_eval"]["success"] <= 1.0
+  last = [r for r in records if r["kind"] == "eval"][-1]
+  assert summary["final_eval"] == {k: v for k, v in last.items()
+                                   if k not in ("kind", "update", "env_steps", "member")}
 
 
 def test_resume_continues_exactly(tmp_path, source_run):
@@ -77,7 +80,7 @@ def test_load_policy_acts_like_the_checkpoint(source_run):
   import hrljax
   from hrljax.envs import make_env
   policy = hrljax.load_policy(source_run)
-  saved = _restore(source_run, policy.config)
+  saved = population.member(_restore(source_run, policy.config).replace(update=None), 0)
   assert _leaves_equal(policy.hl_params, saved.hl.params)
   assert _leaves_equal(policy.ll_params, saved.ll.params)
   env = make_env(policy.config.body, layouts="eval", config=policy.config.env)
@@ -118,3 +121,57 @@ def test_asking_again_for_a_finished_run_changes_nothing(tmp_path, source_run):
   assert summary["final_eval"] and summary["complete"]
   assert {n: open(os.path.join(copy, n), "rb").read() for n in names} == before
   assert checkpoint.latest_update(os.path.join(copy, loop.CHECKPOINT_DIR)) == 2
+
+
+def test_population_run_directory(population_source):
+  """A population's metrics carry each member's records; its summary has every member and the
+  aggregate over them, computed from those records."""
+  records = metrics.read(population_source)
+  assert metrics.members(records) == [0, 1]
+  for i in range(2):
+    assert [r["update"] for r in metrics.evals(records, i)] == [0, 1, 2]
+  assert sorted(os.listdir(os.path.join(population_source, "tensorboard"))) == [
+      "member-0", "member-1"]
+  summary = json.load(open(os.path.join(population_source, loop.SUMMARY_FILE)))
+  assert summary["seeds"] == [0, 3] and summary["population_env_steps"] == 2 * 160
+  finals = [metrics.evals(records, i)[-1] for i in range(2)]
+  for row, last in zip(summary["members"], finals):
+    assert row["final_eval"]["success"] == last["success"]
+    assert row["final_eval"]["return"] == last["return"]
+  agg = summary["aggregate"]["final_return"]
+  assert agg["mean"] == pytest.approx(np.mean([r["return"] for r in finals]))
+  assert agg["min"] == min(r["return"] for r in finals)
+  assert summary["final_eval"]["return"] == pytest.approx(agg["mean"])
+
+
+def test_load_policy_member(population_source):
+  import hrljax
+  a, b = hrljax.load_policy(population_source, member=0), hrljax.load_policy(population_source,
+                                                                             member=1)
+  assert (a.seed, b.seed) == (0, 3)
+  assert not _leaves_equal(a.ll_params.nets, b.ll_params.nets)
+  with pytest.raises(UserError, match="member 2 does not exist"):
+    hrljax.load_policy(population_source, member=2)
+
+
+def test_evaluation_records_what_the_hl_asked_for(source_run):
+  """The held-out evaluation's subgoal histogram counts one decision per block an episode ran
+  (episodes start at a block boundary, so ceil(length / k) blocks), and the metrics record the
+  same evaluation's shares, their entropy and the non-east share."""
+  cfg = tiny_config()
+  fns = loop.compiled(cfg)
+  saved = _restore(source_run, cfg)
+  u = int(saved.update)
+  keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(
+      loop.member_keys(cfg.member_seeds, loop.EVAL_KEY_OFFSET), u)
+  ev = jax.device_get(fns.evaluate(saved.hl.params, saved.ll.params, keys))
+  counts = ev.subgoal_counts[0]
+  np.testing.assert_array_equal(counts.sum(-1), np.ceil(ev.length[0] / cfg.k))
+  assert np.all(ev.x_reached[0] > -10) and np.all(np.isfinite(ev.guide_per_block[0]))
+  record = [r for r in metrics.read(source_run) if r["kind"] == "eval"][-1]
+  share = counts.sum(0) / counts.sum()
+  np.testing.assert_allclose([record[f"subgoal_{j}"] for j in range(8)], share, atol=1e-6)
+  assert record["non_east_share"] == pytest.approx(1 - share[[7, 0, 1]].sum())
+  p = share[share > 0]
+  assert record["subgoal_entropy"] == pytest.approx(-np.sum(p * np.log(p)))
+  assert record["x_reached"] == pytest.approx(float(np.mean(ev.x_reached[0])))

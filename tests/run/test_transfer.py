@@ -17,7 +17,7 @@ from hrljax.policy import load_policy
 from hrljax.run import configio, loop
 from hrljax.run.errors import cli
 
-from tests.run.conftest import tiny_config
+from tests.run.conftest import POPULATION_SEEDS, tiny_config
 
 
 def _same(a, b) -> bool:
@@ -40,18 +40,47 @@ def _fake_run(root, name, cfg) -> str:
   return run_dir
 
 
-def test_frozen_transfer_keeps_the_source_hl_bitwise(source_run, tmp_path):
+def test_frozen_transfer_keeps_each_members_source_hl_bitwise(population_source, tmp_path):
+  """From a population source, member i keeps source member i's HL bitwise (the seeds default
+  to the source's) while its LL, finetuned from source member i's, learns."""
   run_dir = str(tmp_path / "to-damaged")
-  argv = ["--src", "ball", "--dst", "damaged-ball", "--ckpt", source_run, "--ll", "finetune",
-          "--run", run_dir]
+  argv = ["--src", "ball", "--dst", "damaged-ball", "--ckpt", population_source, "--ll",
+          "finetune", "--run", run_dir]
   assert cli(transfer.main, argv) == 0
-  src, dst = load_policy(source_run), load_policy(run_dir)
-  assert dst.config.body == "damaged-ball" and dst.config.freeze_hl
-  assert dst.update == 2
-  assert _same(dst.hl_params, src.hl_params)
-  assert not _same(dst.ll_params.nets, src.ll_params.nets)
+  for i in range(2):
+    src, dst = load_policy(population_source, member=i), load_policy(run_dir, member=i)
+    assert dst.config.body == "damaged-ball" and dst.config.freeze_hl
+    assert dst.update == 2 and dst.seed == POPULATION_SEEDS[i]
+    assert _same(dst.hl_params, src.hl_params)
+    assert not _same(dst.ll_params.nets, src.ll_params.nets)
+  other = load_policy(population_source, member=1)
+  assert not _same(load_policy(run_dir, member=0).hl_params.nets, other.hl_params.nets)
   info = json.load(open(os.path.join(run_dir, loop.SOURCE_FILE)))
-  assert info["source_run"] == source_run and info["hl"] == "frozen" and info["ll"] == "finetune"
+  assert info["source_run"] == population_source and info["hl"] == "frozen"
+  assert info["ll"] == "finetune" and info["source_members"] == [0, 1]
+
+
+def test_every_member_from_one_source_member(population_source, tmp_path):
+  """`--src-member 1` starts every member (other seeds) from source member 1's HL."""
+  run_dir = str(tmp_path / "from-member-1")
+  argv = ["--src", "ball", "--dst", "damaged-ball", "--ckpt", population_source, "--ll",
+          "finetune", "--src-member", "1", "--seeds", "5", "6", "--run", run_dir]
+  assert cli(transfer.main, argv) == 0
+  src = load_policy(population_source, member=1)
+  for i in range(2):
+    dst = load_policy(run_dir, member=i)
+    assert dst.seed == (5, 6)[i] and _same(dst.hl_params, src.hl_params)
+  assert json.load(open(os.path.join(run_dir, loop.SOURCE_FILE)))["source_members"] == [1, 1]
+
+
+def test_population_sizes_must_match(population_source, tmp_path, capsys):
+  err = _error(["--src", "ball", "--dst", "damaged-ball", "--ckpt", population_source,
+                "--seeds", "1", "2", "3", "--run", str(tmp_path / "x")], capsys)
+  assert "2 member(s) and the transfer 3" in err and "--src-member" in err
+  err = _error(["--src", "ball", "--dst", "damaged-ball", "--ckpt", population_source,
+                "--src-member", "2", "--run", str(tmp_path / "y")], capsys)
+  assert "members 0-1" in err
+  assert not os.path.exists(tmp_path / "x") and not os.path.exists(tmp_path / "y")
 
 
 def test_ll_reward_stream_is_the_guiding_reward_alone(source_run):
