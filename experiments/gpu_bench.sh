@@ -39,18 +39,24 @@ export PYTHONUNBUFFERED=1
 mkdir -p "$OUT"
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader >&2 || true
 
-# bench RUN BODY NUM_ENVS MEMORY_FRACTION: one benchmark process, all parts, GPU defaults
-# (full arena, 100 env steps per rollout call, 2 warm-up + 5 timed calls).
+# bench RUN BODY NUM_ENVS MEMORY_FRACTION [FLAG ...]: one benchmark process, all parts (unless
+# the flags say otherwise), GPU defaults (full arena, 100 env steps per rollout call, 2 warm-up
+# + 5 timed calls).
 bench() {
   XLA_PYTHON_CLIENT_MEM_FRACTION=$4 timeout -k 15 "$BUDGET_S" \
     "$PY" -m hrljax.bench --body "$2" --num-envs "$3" --timing-lock "$LOCK" \
-    --out "$OUT/bench-$1" ${BENCH_ARGS:-} 2>&1 >/dev/null | sed -u "s/^/[$1] /" >&2
+    --out "$OUT/bench-$1" "${@:5}" ${BENCH_ARGS:-} 2>&1 >/dev/null | sed -u "s/^/[$1] /" >&2
 }
 
-bench ball-4096 ball 4096 0.2 &
-bench ant-4096 ant 4096 0.2 &
-bench ball-1024 ball 1024 0.15 &
-bench ball-16384 ball 16384 0.35 &
+if [ "${1:-}" = populations ]; then
+  bench pop-ball ball 2048 0.45 --parts c --populations 1 5 &
+  bench pop-ant ant 2048 0.45 --parts c --populations 1 5 &
+else
+  bench ball-4096 ball 4096 0.2 &
+  bench ant-4096 ant 4096 0.2 &
+  bench ball-1024 ball 1024 0.15 &
+  bench ball-16384 ball 16384 0.35 &
+fi
 status=0
 for job in $(jobs -p); do
   wait "$job" || status=1
@@ -75,6 +81,20 @@ for path in paths:
           f"{r['compile_s']:>10.1f} {mem:>8.0f}")
   for q in data["ratios"]:
     print(f"{run:<12} {q['name']:<6} {q['num_envs']:>6} {q['value']:>13.2f} >= {q['minimum']:g} "
+          f"{'PASS' if q['passed'] else 'MISS'}{'' if q['applies'] else ' (info only)'}")
+  for r in data.get("populations", []):
+    if r["env_steps_per_s"] is None:
+      print(f"{run:<12} P={r['members']:<4} {r['num_envs']:>6} {r['skipped']}")
+      continue
+    peak = r["peak_bytes_per_member"]
+    print(f"{run:<12} P={r['members']:<4} {r['num_envs']:>6} {r['env_steps_per_s']:>13,.0f} "
+          f"{r['compile_s']:>10.1f} {r['memory_bytes_per_member'] / 2**20:>8.0f} MiB/member, "
+          f"{r['env_steps_per_s_per_member']:,.0f} env steps/s/member, peak "
+          f"{'-' if peak is None else f'{peak / 2**20:.0f}'} MiB/member")
+  for q in data.get("population_ratios", []):
+    name = f"{'sps' if q['metric'] == 'env_steps_per_s' else 'compile'} P={q['members']}/1"
+    print(f"{run:<12} {name:<14} {q['num_envs']:>6} {q['value']:>6.2f} "
+          f"{'<=' if q['at_most'] else '>='} {q['bound']:g} "
           f"{'PASS' if q['passed'] else 'MISS'}{'' if q['applies'] else ' (info only)'}")
 print(data["meta"]["device_kind"], data["meta"]["versions"])
 PY

@@ -2,7 +2,9 @@
 
 Runs, for each number of envs and each selected part, compile, two warm-up calls and the timed
 calls (see `hrljax.bench.timing`), writing the JSON and markdown after every part so that a run
-cut short keeps what it measured; prints the table with the ratios at the end.
+cut short keeps what it measured; prints the table with the ratios at the end. With
+`--populations` (or `--population-search`), (c) is measured as populations of several members
+(`hrljax.hrl.population`), a row per population size.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import os
 import sys
 import time
 import traceback
+from typing import Callable, Iterator
 
 import jax
 import jax.numpy as jnp
@@ -24,22 +27,26 @@ from hrljax.bench import report
 from hrljax.bench.brax_peer import BraxCorridor, brax_kwargs, n_params, run_brax_ppo
 from hrljax.bench.config import PART_LABELS, TARGET_MIN_ENVS, BenchConfig
 from hrljax.bench.floor import FloorEnv
-from hrljax.bench.report import Meta, Result
+from hrljax.bench.report import Meta, PopulationRow, PopulationSearch, Result
 from hrljax.bench.rollouts import (Physics, env_step_rollout, first_carry, floor_rollout,
                                    walls_physics_rollout)
 from hrljax.bench.timing import measure
 from hrljax.envs import CorridorEnv, make_config, make_env
 from hrljax.hrl.agent import LowLevel
 from hrljax.hrl.config import TrainConfig
+from hrljax.hrl.population import Population
 from hrljax.hrl.train import make_train
+from hrljax.run.loop import member_keys
 
 _PACKAGES = ("jax", "jaxlib", "jax-cuda12-plugin", "jax-cuda13-plugin", "mujoco", "mujoco-mjx",
              "brax", "flax", "optax")
 
 
-def train_config(cfg: BenchConfig, num_envs: int) -> TrainConfig:
-  """The training config of (c) and (d) at `num_envs`; its env is the one every part steps."""
-  return TrainConfig(body=cfg.body, num_envs=num_envs, seed=cfg.seed,
+def train_config(cfg: BenchConfig, num_envs: int, members: int | None = None) -> TrainConfig:
+  """The training config of (c) and (d) at `num_envs` (per member of a population of `members`,
+  seeds `cfg.seed`, `cfg.seed` + 1, ...); its env is the one every part steps."""
+  seeds = () if members is None else tuple(range(cfg.seed, cfg.seed + members))
+  return TrainConfig(body=cfg.body, num_envs=num_envs, seed=cfg.seed, seeds=seeds,
                      env=make_config(cfg.arena))
 
 
@@ -111,6 +118,23 @@ class Bench:
                        f"PPO updates; jitted Trainer.init beforehand (compile and run) "
                        f"{init_s:.3g} s, not counted")
 
+  def population(self, size: int, num_envs: int) -> PopulationRow:
+    """Measures (c) for a population of `size` members of `num_envs` envs each."""
+    tcfg = train_config(self.cfg, num_envs, members=size)
+    pop = Population(make_train(tcfg), size)
+    t = time.perf_counter()
+    state = jax.block_until_ready(jax.jit(pop.init)(member_keys(tcfg.member_seeds)))
+    init_s = time.perf_counter() - t
+    timing, _ = measure(pop.update, state, self.cfg.reps,
+                        profile_dir=self._profile_dir(f"c-p{size}", num_envs),
+                        label="population_update", lock_path=self.cfg.timing_lock)
+    note = (f"one call = one update of every member: {size} x {num_envs} envs x "
+            f"{tcfg.unroll_length} steps; jitted Population.init beforehand (compile and run) "
+            f"{init_s:.3g} s, not counted")
+    return PopulationRow(size, Result("c", num_envs, size * tcfg.steps_per_update,
+                                      self.substeps, timing, note=note),
+                         peak_bytes=device_memory("peak_bytes_in_use"))
+
   def _part_d(self, num_envs: int) -> Result:
     tcfg = train_config(self.cfg, num_envs)
     brax_env = BraxCorridor(self.env)
@@ -130,6 +154,35 @@ class Bench:
             f"{net.head_hidden}, {ours}; our HL adds a "
             f"minimap CNN {net.conv_features} + MLP {net.hl_hidden}")
     return Result("d", num_envs, run.env_steps_per_epoch, self.substeps, run.timing, note=note)
+
+
+def device_memory(stat: str) -> int | None:
+  """`stat` ('peak_bytes_in_use', 'bytes_limit', ...) of `jax.devices()[0].memory_stats()`, in
+  bytes; None where the backend reports none (CPU)."""
+  stats = jax.devices()[0].memory_stats()
+  return None if not stats or stat not in stats else int(stats[stat])
+
+
+def search_population(run: Callable[[int], PopulationRow], fitted: int, limit: int,
+                      num_envs: int) -> Iterator[PopulationRow | PopulationSearch]:
+  """Runs `run(P)` at P doubling from twice `fitted` (the largest P that ran already, 0 for
+  none: from 1) while P <= `limit`, until a row fails (out of device memory, say).
+
+  Yields:
+    Each row as it is measured, then the search's outcome.
+  """
+  largest, size = fitted or None, max(1, 2 * fitted)
+  while size <= limit:
+    row = run(size)
+    yield row
+    if row.result.timing is None:
+      yield PopulationSearch(num_envs, largest, size, f"P = {size} {row.result.skipped}",
+                             device_memory("bytes_limit"))
+      return
+    largest, size = size, 2 * size
+  yield PopulationSearch(num_envs, largest, size,
+                         f"P = {size} is past the search's limit {limit}",
+                         device_memory("bytes_limit"))
 
 
 def ll_size_note(cfg: TrainConfig, env: CorridorEnv) -> str:
@@ -178,8 +231,10 @@ def _notes(cfg: BenchConfig, tcfg: TrainConfig) -> tuple[str, ...]:
       "actions; floor is the walker alone on a plane, (a) CorridorEnv.physics_step (walls, "
       "contacts, substeps), (b) CorridorEnv.step (the same physics plus rays, minimap, rewards, "
       "auto-reset)",
-      "(c): make_train(TrainConfig(...)).update jitted, the state donated; one call = one update "
-      "= steps_per_update env steps: the hierarchical rollout, then the LL and the HL PPO updates",
+      "(c): make_train(TrainConfig(...)).update"
+      + (" (of every population member, see below)" if cfg.measures_populations else "")
+      + " jitted, the state donated; one call = one update = steps_per_update env steps: the "
+      "hierarchical rollout, then the LL and the HL PPO updates",
       "(d): Brax's ppo.train (brax.training.agents.ppo.train) on our env batched with our own "
       "auto-reset (wrap_env=False: every new episode draws a new layout), with our LL's num_envs, "
       "unroll_length, num_minibatches, update epochs, head widths and PPO constants; one train() "
@@ -197,6 +252,21 @@ def _notes(cfg: BenchConfig, tcfg: TrainConfig) -> tuple[str, ...]:
       f"targets apply on one GPU at >= {TARGET_MIN_ENVS} envs; elsewhere they are information",
       f"host load average over the minute before the start: {os.getloadavg()[0]:.1f} on "
       f"{os.cpu_count()} CPUs (above 1 per CPU, other processes competed for the CPUs)")
+  if cfg.measures_populations:
+    notes += (
+        "(c) of populations: Population(make_train(TrainConfig(seeds=(seed, ..., seed + P - 1))),"
+        " P).update jitted, the state donated, timed like the parts; it replaces the "
+        "single-trainer (c) row; env steps/s are over all members (P x E x unroll_length env "
+        "steps per call), per member that over P; XLA MiB / member: the memory analysis of "
+        "the compiled update over P; peak MiB: jax.devices()[0].memory_stats()"
+        "['peak_bytes_in_use'] after the row's timed calls, the process's peak so far (rows run "
+        "in increasing P, so it is the row's own unless an earlier row or part peaked higher; "
+        f"'-': not reported on this backend, {jax.default_backend()}, where memory_stats() is "
+        "None)",)
+  if cfg.population_search:
+    notes += (f"population search: P doubled up to {cfg.population_search} at each E until a "
+              "row failed; 'jax may use' is memory_stats()['bytes_limit'] (the share "
+              "XLA_PYTHON_CLIENT_MEM_FRACTION gives this process, 0.75 of the card by default)",)
   if cfg.timing_lock:
     notes += (f"the timed calls held the lock {cfg.timing_lock}, shared with other benchmark "
               "processes on this device: none timed at the same time, but they may have "
@@ -238,15 +308,52 @@ def main(argv: list[str] | None = None) -> int:
       f"{cfg.reps} timed calls")
   bench = Bench(cfg)
   results: list[Result] = []
+  rows: list[PopulationRow] = []
+  searches: list[PopulationSearch] = []
   for n in cfg.num_envs:
     for part in cfg.ordered_parts:
+      if part == "c" and cfg.measures_populations:
+        for item in _populations(bench, n, log):
+          (searches if isinstance(item, PopulationSearch) else rows).append(item)
+          paths = report.write(prefix, meta, results, rows, searches)
+        continue
       log(f"{PART_LABELS[part]}, {n} envs: compiling, warming up, timing")
       results.append(_run_part(bench, part, n))
       log(f"  {_summary(results[-1])}")
-      paths = report.write(prefix, meta, results)
-  print(report.markdown(meta, results), end="")
+      paths = report.write(prefix, meta, results, rows, searches)
+  print(report.markdown(meta, results, rows, searches), end="")
   print(f"wrote {paths[0]} and {paths[1]}")
-  return 1 if any(r.skipped for r in results) else 0
+  return 1 if any_failed(results, rows, searches) else 0
+
+
+def any_failed(results: list[Result], rows: list[PopulationRow],
+               searches: list[PopulationSearch]) -> bool:
+  """Whether a part or a population row failed, other than the row that ended a search."""
+  ends = {(s.num_envs, s.next_size) for s in searches}
+  return any(r.skipped for r in results) or any(
+      r.result.skipped and (r.result.num_envs, r.size) not in ends for r in rows)
+
+
+def _populations(bench: Bench, num_envs: int,
+                 log: Callable[[str], None]) -> Iterator[PopulationRow | PopulationSearch]:
+  """The population rows of (c) at `num_envs` envs per member, each logged; then, if asked,
+  the search's rows and its outcome (see `search_population`)."""
+  def run(size: int) -> PopulationRow:
+    log(f"{PART_LABELS['c']}, population of {size} x {num_envs} envs: compiling, warming up, "
+        "timing")
+    row = _run_population(bench, size, num_envs)
+    per_member = row.per_member_steps_per_s
+    log(f"  {_summary(row.result)}" + ("" if per_member is None else
+                                       f"; {per_member:,.0f} env steps/s per member"))
+    return row
+
+  fitted = 0
+  for size in bench.cfg.ordered_populations:
+    row = run(size)
+    yield row
+    fitted = size if row.result.timing is not None else fitted
+  if bench.cfg.population_search:
+    yield from search_population(run, fitted, bench.cfg.population_search, num_envs)
 
 
 def _run_part(bench: Bench, part: str, num_envs: int) -> Result:
@@ -255,6 +362,19 @@ def _run_part(bench: Bench, part: str, num_envs: int) -> Result:
   try:
     return bench.run(part, num_envs)
   except Exception as e:  # noqa: BLE001: any failure of one part must not lose the others
-    traceback.print_exc()
-    first = (str(e).strip().splitlines() or [""])[0][:200]
-    return Result(part, num_envs, 0, bench.substeps, skipped=f"failed: {type(e).__name__}: {first}")
+    return Result(part, num_envs, 0, bench.substeps, skipped=_failure(e))
+
+
+def _run_population(bench: Bench, size: int, num_envs: int) -> PopulationRow:
+  """`bench.population`, a failure coming back as a skipped row (as in `_run_part`)."""
+  try:
+    return bench.population(size, num_envs)
+  except Exception as e:  # noqa: BLE001: as in `_run_part`
+    return PopulationRow(size, Result("c", num_envs, 0, bench.substeps, skipped=_failure(e)))
+
+
+def _failure(e: Exception) -> str:
+  """'failed: <type>: <first line>' of the exception being handled; its traceback to stderr."""
+  traceback.print_exc()
+  first = (str(e).strip().splitlines() or [""])[0][:200]
+  return f"failed: {type(e).__name__}: {first}"

@@ -51,6 +51,36 @@ the corridor's five wall and bound contacts dominate its cost; it is printed as 
 TARGET_MIN_ENVS = 4096
 """Targets apply on a GPU at this many envs or more; elsewhere they are printed for information."""
 
+
+@dataclasses.dataclass(frozen=True)
+class PopulationTarget:
+  """A figure of the population of `POPULATION_TARGET_SIZE` over that of one, at equal envs per
+  member, and the bound it should keep.
+
+  Attributes:
+    metric: 'env_steps_per_s' (over all members) or 'compile_s'.
+    bound: the ratio's bound.
+    at_most: whether the ratio should be at most `bound` (else at least).
+  """
+
+  metric: Literal["env_steps_per_s", "compile_s"]
+  bound: float
+  at_most: bool = False
+
+  def passes(self, value: float) -> bool:
+    """Whether `value` keeps the bound."""
+    return value <= self.bound if self.at_most else value >= self.bound
+
+
+POPULATION_TARGETS = (PopulationTarget("env_steps_per_s", 2.5),
+                      PopulationTarget("compile_s", 1.3, at_most=True))
+"""Five members in one jitted step should give at least 2.5x the env steps/s of one member and
+compile in at most 1.3x its time. They are targets on one GPU; other sizes P and other
+backends print the ratios for information."""
+
+POPULATION_TARGET_SIZE = 5
+"""The population size P the `POPULATION_TARGETS` are set for (over P = 1)."""
+
 _CPU_DEFAULTS = dict(num_envs=(64,), arena="short", steps=10, reps=5)
 _GPU_DEFAULTS = dict(num_envs=(1024, 4096), arena="full", steps=100, reps=5)
 
@@ -76,6 +106,14 @@ class BenchConfig:
     timing_lock: if set, a file whose exclusive flock every part holds around its warm-up and
       timed calls (compiles stay outside): several benchmark processes sharing one device then
       time one at a time while the others compile (`experiments/gpu_bench.sh` runs so).
+    populations: if set, (c) is measured as populations of these sizes P instead of one
+      trainer (so also if `population_search` is set): `Population(make_train(cfg), P).update`,
+      P members of num_envs envs each (P = 1 is the step `make train` runs for one seed).
+      Needs part c.
+    population_search: if above 0, after the `populations` rows (c) is measured at doubling P
+      (from twice the largest that ran, or 1) up to at most this P, until one fails (out of
+      device memory, say); the largest P that ran is reported. Off (0) by default: every size
+      costs a compile.
   """
 
   body: str = "ball"
@@ -89,6 +127,8 @@ class BenchConfig:
   out: str | None = None
   profile: str | None = None
   timing_lock: str | None = None
+  populations: tuple[int, ...] = ()
+  population_search: int = 0
 
   def resolved(self, backend: str) -> BenchConfig:
     """This config with every None field set to the default of `backend` ('cpu', 'gpu', ...)."""
@@ -100,6 +140,16 @@ class BenchConfig:
   def ordered_parts(self) -> tuple[str, ...]:
     """The selected parts in run order, each once."""
     return tuple(p for p in PARTS if p in self.parts)
+
+  @property
+  def measures_populations(self) -> bool:
+    """Whether (c) is measured as populations (`populations` or `population_search` set)."""
+    return bool(self.populations or self.population_search)
+
+  @property
+  def ordered_populations(self) -> tuple[int, ...]:
+    """The population sizes in run order (increasing), each once."""
+    return tuple(sorted(set(self.populations)))
 
   def validate(self) -> None:
     """Raises ValueError with a one-line message on bad input (call on a resolved config)."""
@@ -114,3 +164,10 @@ class BenchConfig:
     for name in ("steps", "reps", "brax_updates_per_epoch"):
       if getattr(self, name) < 1:
         raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
+    if self.populations and min(self.populations) < 1:
+      raise ValueError(f"populations must be positive, got "
+                       f"{' '.join(map(str, self.populations))}")
+    if self.population_search < 0:
+      raise ValueError(f"population_search must be >= 0 (0: off), got {self.population_search}")
+    if self.measures_populations and "c" not in self.parts:
+      raise ValueError("populations and population_search measure part c: add c to parts")

@@ -92,3 +92,75 @@ def test_floor_target_is_information_for_the_ball():
   md = report.markdown(_meta("gpu", body="ball"), _results())
   assert "| 4096 | (a)/floor | 0.80 | >= 0.8 | PASS (info: target is for ant bodies) |" in md
   assert "| 4096 | (b)/(a) | 0.90 | >= 0.9 | PASS |" in md
+
+
+def _population(size, seconds, compile_s, peak_mib=None):
+  """(c) for P = `size` members of 2048 envs x 40 steps; XLA memory 2 MiB per member."""
+  mib = size * 2 ** 20
+  mem = MemoryStats(argument=mib, output=mib, alias=mib, temp=mib, code=0)
+  timing = Timing(compile_s=compile_s, times_s=(seconds,) * 3, memory=mem)
+  return report.PopulationRow(size, Result("c", 2048, size * 2048 * 40, 5, timing),
+                              peak_bytes=None if peak_mib is None else peak_mib * 2 ** 20)
+
+
+def _populations():
+  """P = 1, 2, 5 in 1, 1.25, 2 s per call (81,920, 131,072, 204,800 env steps/s), compiled in
+  10, 11, 14 s, peaks of 3 MiB per member; P = 10 out of memory."""
+  oom = "failed: XlaRuntimeError: RESOURCE_EXHAUSTED: Out of memory"
+  return [_population(5, 2.0, 14.0, 15), _population(1, 1.0, 10.0, 3),
+          _population(2, 1.25, 11.0, 6), report.PopulationRow(10, Result("c", 2048, 0, 5,
+                                                                         skipped=oom))]
+
+
+def test_population_throughput_per_member_and_memory():
+  five = _populations()[0]
+  assert five.result.env_steps_per_s == pytest.approx(5 * 2048 * 40 / 2.0)
+  assert five.per_member_steps_per_s == pytest.approx(2048 * 40 / 2.0)
+  assert five.memory_per_member == 2 * 2 ** 20 and five.peak_per_member == 3 * 2 ** 20
+  oom = _populations()[-1]
+  assert (oom.per_member_steps_per_s, oom.memory_per_member, oom.peak_per_member) == (None,) * 3
+
+
+def test_population_ratios_over_one_member():
+  ratios = {(r.size, r.target.metric): r for r in report.population_ratios(_populations(), "gpu")}
+  assert set(ratios) == {(2, "env_steps_per_s"), (2, "compile_s"), (5, "env_steps_per_s"),
+                         (5, "compile_s")}  # P = 10 did not run
+  steps, compile_s = ratios[(5, "env_steps_per_s")], ratios[(5, "compile_s")]
+  assert steps.value == pytest.approx(2.5) and steps.passed and not steps.info_only
+  assert compile_s.value == pytest.approx(1.4) and not compile_s.passed
+  assert ratios[(2, "env_steps_per_s")].value == pytest.approx(1.6)
+  assert ratios[(2, "compile_s")].info_only == "target is for P = 5"
+  cpu = report.population_ratios(_populations(), "cpu")
+  assert {r.info_only for r in cpu if r.size == 5} == {"target is for one GPU"}
+  assert report.population_ratios(_populations()[:1], "gpu") == []  # no P = 1 to divide by
+
+
+def test_population_tables_json_and_search(tmp_path):
+  search = report.PopulationSearch(num_envs=2048, largest=5, next_size=10,
+                                   stopped=f"P = 10 {_populations()[-1].result.skipped}",
+                                   bytes_limit=60 * 2 ** 30)
+  json_path, md_path = report.write(str(tmp_path / "bench"), _meta(), _results(),
+                                    _populations(), [search])
+  md = open(md_path).read()
+  assert "| 4096 | (b)/(a) | 0.90 | >= 0.9 | PASS |" in md  # the parts' tables stay
+  assert "| 1 | 2048 | 81920 | 1 | 81,920 | 81,920 | 10 | 2 | 3 | 3 |" in md
+  assert "| 5 | 2048 | 409600 | 2 | 204,800 | 40,960 | 14 | 2 | 15 | 3 |" in md
+  assert md.index("| 1 | 2048 |") < md.index("| 2 | 2048 |") < md.index("| 5 | 2048 |")
+  assert "| 10 | 2048 | skipped: failed: XlaRuntimeError: RESOURCE_EXHAUSTED" in md
+  assert "| 2048 | env steps/s P=5 / P=1 | 2.50 | >= 2.5 | PASS |" in md
+  assert "| 2048 | compile s P=5 / P=1 | 1.40 | <= 1.3 | MISS |" in md
+  assert "| 2048 | compile s P=2 / P=1 | 1.10 | <= 1.3 | PASS (info: target is for P = 5) |" in md
+  assert ("Largest population at E = 2048: P = 5 (10,240 envs) ran; then P = 10 failed: "
+          "XlaRuntimeError: RESOURCE_EXHAUSTED: Out of memory; jax may use 61,440 MiB.") in md
+  data = json.load(open(json_path))
+  five = data["populations"][0]
+  assert (five["members"], five["num_envs"], five["env_steps_per_call"]) == (5, 2048, 409600)
+  assert five["env_steps_per_s_per_member"] == pytest.approx(40960.0)
+  assert five["peak_bytes_per_member"] == 3 * 2 ** 20 and five["memory_bytes_per_member"] == 2 ** 21
+  assert {(q["members"], q["metric"], q["passed"]) for q in data["population_ratios"]} == {
+      (2, "env_steps_per_s", False), (2, "compile_s", True), (5, "env_steps_per_s", True),
+      (5, "compile_s", False)}
+  assert data["population_searches"] == [dict(num_envs=2048, largest=5, next_size=10,
+                                              stopped=search.stopped, bytes_limit=60 * 2 ** 30)]
+  assert json.load(open(report.write(str(tmp_path / "plain"), _meta(), _results())[0]))[
+      "populations"] == []
