@@ -3,13 +3,14 @@ mean held-out success (with the seeds' range) against env steps.
 
     python -m experiments.seeds OUT_PREFIX ROOT [ROOT ...] --baseline NAME
 
-Each ROOT holds one seed's run folders under the same names (as `experiments/cpu_transfer.sh
-ROOT` makes them). For every run name it gives, per seed, the env steps to first reach 50%
-held-out success and their ratio to the baseline's, how many seeds meet each of the issue's
-two targets against the same seed's baseline (success at least the baseline's at every
-evaluation; 50% in at most half the baseline's steps), and whether the seeds' mean success is
-at least the baseline's mean at every evaluation step all seeds share. Runs of another body
-than the baseline's (the source) get their steps to 50% and final success only.
+Each ROOT holds one seed's run folders under the same names (single-seed runs, as the shell
+drivers that `experiments/study.py` replaced made them). For every run name it gives, per seed,
+the env steps to first reach 50% held-out success and their ratio to the baseline's, how many
+seeds meet each of the issue's two targets against the same seed's baseline (success at least
+the baseline's at every evaluation; 50% in at most half the baseline's steps), and whether the
+seeds' mean success is at least the baseline's mean at every evaluation step all seeds share.
+Runs of another body than the baseline's (the source) get their steps to 50% and final success
+only.
 """
 
 from __future__ import annotations

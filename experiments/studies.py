@@ -1,0 +1,133 @@
+"""The paper's studies as data (`STUDIES`), run by `python -m experiments.study NAME`.
+
+Budgets are env steps per member, by arena. Full arena: what the GPU runs of `results/gpu`
+needed: the ball reaches 50% held-out success at ~8-9M (12M each), the ant from scratch at
+~100M (120M for an ant that others transfer from or that is compared on its own), and 60M for
+each damaged-ant and ball -> ant destination. Short arena (what fits a CPU): ball and damaged
+ball 1M, every ant 3M.
+"""
+
+from __future__ import annotations
+
+from experiments.study import Arm, Comparison, Study
+
+BALL = {"short": 1_000_000, "full": 12_000_000}
+DAMAGED_BALL = {"short": 1_000_000, "full": 12_000_000}
+ANT = {"short": 3_000_000, "full": 120_000_000}
+ANT_DESTINATION = {"short": 3_000_000, "full": 60_000_000}
+
+EVAL_10 = {"full": ("--eval-every", "10")}
+"""Evaluations every 10 updates on the full arena (0.82M env steps at the GPU's 2048 envs)."""
+EVAL_25 = {"full": ("--eval-every", "25")}
+"""Every 25 updates (2.05M env steps) for the ant's long runs, where evaluation costs more."""
+
+HL_LL_MODES = (("frozen", "fresh"), ("frozen", "finetune"), ("finetune", "fresh"),
+               ("finetune", "finetune"))
+
+
+def _train(name: str, body: str, steps: dict[str, int], *flags: str) -> Arm:
+  return Arm(name, "train", ("--body", body, *flags), steps=steps)
+
+
+def _transfer(name: str, source: str, src: str, dst: str, steps: dict[str, int],
+              *flags: str) -> Arm:
+  return Arm(name, "transfer", ("--src", src, "--dst", dst, *flags), source=source, steps=steps)
+
+
+def _hrl_transfer(source: str, src: str, dst: str, hl: str, ll: str, steps: dict[str, int],
+                  prefix: str = "") -> Arm:
+  return _transfer(f"{prefix}{hl}-{ll}", source, src, dst, steps, "--hl", hl, "--ll", ll)
+
+
+def fig4_damaged_ball() -> Study:
+  """Ball -> damaged ball: the four HL/LL modes against scratch, and the flat baseline."""
+  transfers = tuple(_hrl_transfer("source", "ball", "damaged-ball", hl, ll, DAMAGED_BALL)
+                    for hl, ll in HL_LL_MODES)
+  arms = (_train("source", "ball", BALL), _train("scratch", "damaged-ball", DAMAGED_BALL),
+          *transfers,
+          _train("flat-source", "ball", BALL, "--agent", "flat"),
+          _transfer("flat-finetune", "flat-source", "ball", "damaged-ball", DAMAGED_BALL,
+                    "--agent", "flat"),
+          _train("flat-scratch", "damaged-ball", DAMAGED_BALL, "--agent", "flat"))
+  comparisons = (*(Comparison(t.name, "scratch") for t in transfers),
+                 Comparison("flat-finetune", "flat-scratch"),
+                 *(Comparison(t.name, "flat-scratch") for t in transfers))
+  return Study("fig4-damaged-ball",
+               "Figure 4 (left): the ball's HL moved to the damaged ball (every gear inverted) "
+               "with a frozen or finetuned HL and a fresh or finetuned LL, against the damaged "
+               "ball from scratch; a flat agent finetuned from the ball against a flat agent "
+               "from scratch.", arms, comparisons, EVAL_10)
+
+
+def fig4_damaged_ant() -> Study:
+  """Ant -> ant with 3, 2 or 1 working legs: frozen and finetuned HL against scratch."""
+  arms, comparisons = [_train("source", "ant", ANT)], []
+  for legs in ("3legs", "2legs", "1leg"):
+    body = f"ant-{legs}"
+    scratch = _train(f"{body}-scratch", body, ANT_DESTINATION)
+    moved = [_hrl_transfer("source", "ant", body, hl, "fresh", ANT_DESTINATION, f"{body}-")
+             for hl in ("frozen", "finetune")]
+    arms += [scratch, *moved]
+    comparisons += [Comparison(m.name, scratch.name) for m in moved]
+  return Study("fig4-damaged-ant",
+               "Figure 4 (middle): the ant's HL moved to ants with legs welded (3, 2, 1 left), "
+               "frozen or finetuned, each with a fresh LL, against each body from scratch.",
+               tuple(arms), tuple(comparisons), EVAL_25)
+
+
+def fig4_ball_to_ant() -> Study:
+  """Ball -> ant: frozen and finetuned HL with a fresh LL against the ant from scratch."""
+  moved = tuple(_hrl_transfer("source", "ball", "ant", hl, "fresh", ANT_DESTINATION)
+                for hl in ("frozen", "finetune"))
+  return Study("fig4-ball-to-ant",
+               "Figure 4 (right): the ball's HL moved to the ant (another body: the LL is "
+               "always fresh), frozen or finetuned, against the ant from scratch.",
+               (_train("source", "ball", BALL), _train("scratch", "ant", ANT_DESTINATION),
+                *moved), tuple(Comparison(m.name, "scratch") for m in moved), EVAL_10)
+
+
+BASELINES = ("flat", "flat-minimap", "hrl-noguide")
+
+
+def fig3() -> Study:
+  """The HRL agent against the flat, flat-minimap and hrl-noguide baselines, ball and ant."""
+  arms, comparisons = [], []
+  for body, steps in (("ball", BALL), ("ant", ANT)):
+    arms += [_train(f"{agent}-{body}", body, steps, "--agent", agent)
+             for agent in ("hrl", *BASELINES)]
+    comparisons += [Comparison(f"hrl-{body}", f"{agent}-{body}") for agent in BASELINES]
+  return Study("fig3",
+               "Figure 3: the hierarchical agent against a flat agent, a flat agent that also "
+               "sees the minimap, and the hierarchy with its LL on the task reward, on the "
+               "ball and on the ant.", tuple(arms), tuple(comparisons), EVAL_10)
+
+
+K_BLOCKS = ((1, 40), (5, 8), (10, 4), (20, 2), (50, 1))
+"""(k, blocks per rollout): every rollout 40-50 LL steps, so an update's env steps stay put."""
+
+
+def fig5_k() -> Study:
+  """The ant with k in 1, 5, 10, 20, 50 LL steps per HL decision."""
+  arms = tuple(_train(f"k{k}", "ant", ANT, "--k", str(k), "--blocks-per-rollout", str(b))
+               for k, b in K_BLOCKS)
+  return Study("fig5-k",
+               "Figure 5: LL steps per HL decision (k) on the ant, the rollout kept at 40-50 "
+               "steps per env; each k against the default k=10.", arms,
+               tuple(Comparison(a.name, "k10") for a in arms if a.name != "k10"), EVAL_25)
+
+
+METRICS = ("projection", "cosine", "euclidean")
+
+
+def fig7_metric() -> Study:
+  """The ant with each of the guiding reward's quasi-metrics (appendix D)."""
+  arms = tuple(_train(m, "ant", ANT, "--guide-metric", m) for m in METRICS)
+  return Study("fig7-metric",
+               "Figure 7: the guiding reward's quasi-metric on the ant (projection, the "
+               "default, cosine, euclidean); each against projection.", arms,
+               tuple(Comparison(m, "projection") for m in METRICS[1:]), EVAL_25)
+
+
+STUDIES = {s.name: s for s in (fig4_damaged_ball(), fig4_damaged_ant(), fig4_ball_to_ant(),
+                               fig3(), fig5_k(), fig7_metric())}
+"""Every study by name."""

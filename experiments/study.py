@@ -1,0 +1,948 @@
+"""Studies as data, and the runner that trains, resumes, summarises and packs them.
+
+    python -m experiments.study NAME [--seeds 0 1 2 3 4] [--budget-s 540] [--arena short|full]
+        [--root runs/studies] [--jobs N] [--steps N] [--args "train flags"] [--out DIR]
+        [--pack OUT_DIR] [--unpack TGZ ...] [--only arm,arm] [--report-only]
+
+A `Study` is a tuple of `Arm`s: each arm is one population run (one member per seed) of
+`hrljax.train` or of `hrljax.transfer` from another arm's run, in `ROOT/NAME/<arm>`. The
+studies of the paper are in `experiments/studies.py`.
+
+One call runs every arm that is not complete yet, sources before the arms that transfer from
+them, within a time budget (`--budget-s`, 0 for none): each arm started gets `--time-budget-s`
+to stop (evaluated and checkpointed) before the call's deadline, no arm starts with less than
+`MIN_START_S` left, and an arm whose source is not complete waits for a later call. A complete
+arm is skipped, an incomplete one resumes: run the same command again until every arm is done.
+With `--jobs 1` (the default on a CPU) the arms run one after the other in this process, so
+arms of one config share its compiled functions; with more (4 on a GPU) each arm is a process
+of its own with `XLA_PYTHON_CLIENT_MEM_FRACTION` set to share the GPU, its output (without
+progress bars) in `ROOT/NAME/<arm>.log`; a failing arm does not stop the others.
+
+After every call the report is written to `--out` (default `ROOT/NAME/report`): `table.md` and
+`table.json` (per arm: steps to 50% and 90% held-out success and final success and return, as
+mean and range over members; per comparison: each seed's steps to 50% against its baseline's;
+per seed: every arm) and `curves.png` (held-out success, members' mean and range, one panel
+per body). `--pack OUT` also writes `NAME-runs.tgz` (every run without checkpoints and
+TensorBoard files, and the logs) and `NAME-sources.tgz` (the arms other arms transfer from,
+with their newest checkpoint) to OUT, each split into `.partN` files under `PACK_LIMIT` bytes
+when larger. `--unpack` restores such archives under ROOT (runs already there are kept), so a
+later call on a fresh machine resumes and transfers from them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import codecs
+import dataclasses
+import io
+import itertools
+import json
+import os
+import re
+import shlex
+import shutil
+import subprocess
+import sys
+import tarfile
+import threading
+import time
+import traceback
+from typing import Callable, Iterable, Iterator, Literal, Mapping, Protocol
+
+import matplotlib
+import numpy as np
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from experiments.summarize import within_half, write_markdown  # noqa: E402
+from hrljax.run import metrics  # noqa: E402
+from hrljax.run.errors import UserError, cli  # noqa: E402
+from hrljax.run.loop import CHECKPOINT_DIR, CONFIG_FILE, SUMMARY_FILE, load_config  # noqa: E402
+
+ENTRIES = {"train": "hrljax.train", "transfer": "hrljax.transfer"}
+"""The entry point of each kind of arm: its module (run as `python -m`)."""
+
+ARENA_NAMES = ("short", "full")
+DEFAULT_SEEDS = (0, 1, 2, 3, 4)
+DEFAULT_BUDGET_S = 540.0
+MARGIN_S = 30.0
+"""Seconds an arm's time budget leaves before the call's deadline: its last update, evaluation,
+checkpoint and exit."""
+MIN_START_S = 60.0
+"""No arm starts with a time budget below this."""
+GPU_MEMORY = 0.9
+"""The share of the GPU's memory that the processes of `--jobs N` split between them."""
+PACK_LIMIT = 16 * 2**20 - 2**16
+"""Bytes a packed file stays under (16 MiB, less a margin)."""
+PACK_FILES = 8
+"""Files a pack may hold."""
+REPORT_FILES = ("table.md", "table.json", "curves.png")
+
+
+@dataclasses.dataclass(frozen=True)
+class Arm:
+  """One population run of a study.
+
+  Attributes:
+    name: its folder under the study's directory.
+    entry: 'train' or 'transfer' (see `ENTRIES`).
+    flags: its own flags of that entry point (body, agent, transfer modes, ...).
+    source: the arm whose run a transfer starts from (passed as `--ckpt`); None for 'train'.
+    steps: env steps per member, by arena name.
+  """
+
+  name: str
+  entry: Literal["train", "transfer"]
+  flags: tuple[str, ...] = ()
+  source: str | None = None
+  steps: Mapping[str, int] = dataclasses.field(default_factory=dict)
+
+
+@dataclasses.dataclass(frozen=True)
+class Comparison:
+  """Arm `arm` against arm `baseline`, seed by seed: steps to 50% held-out success."""
+
+  arm: str
+  baseline: str
+
+
+@dataclasses.dataclass(frozen=True)
+class Study:
+  """A named set of arms, run over the same seeds, and the comparisons between them.
+
+  Attributes:
+    name: the study's folder under the runner's root.
+    description: one paragraph: what it measures.
+    arms: its runs.
+    comparisons: the pairs the report compares.
+    arena_flags: flags every arm gets on an arena (e.g. evaluation settings), by arena name.
+  """
+
+  name: str
+  description: str
+  arms: tuple[Arm, ...]
+  comparisons: tuple[Comparison, ...] = ()
+  arena_flags: Mapping[str, tuple[str, ...]] = dataclasses.field(default_factory=dict)
+
+  def __post_init__(self):
+    _check_arms(self.arms)
+    names = {a.name for a in self.arms}
+    for c in self.comparisons:
+      if {c.arm, c.baseline} - names:
+        raise ValueError(f"study {self.name}: comparison {c.arm} vs {c.baseline} names an "
+                         f"unknown arm")
+
+  def arm(self, name: str) -> Arm:
+    """The arm called `name`."""
+    return next(a for a in self.arms if a.name == name)
+
+  @property
+  def sources(self) -> tuple[str, ...]:
+    """The arms other arms transfer from, in arm order."""
+    used = {a.source for a in self.arms}
+    return tuple(a.name for a in self.arms if a.name in used)
+
+
+def _check_arms(arms: tuple[Arm, ...]) -> None:
+  """Raises ValueError on repeated names, unknown entries, bad sources or a cycle."""
+  names = [a.name for a in arms]
+  if len(set(names)) != len(names):
+    raise ValueError(f"arm names repeat: {' '.join(names)}")
+  for a in arms:
+    if a.entry not in ENTRIES:
+      raise ValueError(f"arm {a.name}: unknown entry {a.entry!r}; valid: {', '.join(ENTRIES)}")
+    if (a.entry == "transfer") != (a.source is not None):
+      raise ValueError(f"arm {a.name}: a transfer needs a source arm and a train arm has none")
+    if a.source is not None and a.source not in names:
+      raise ValueError(f"arm {a.name}: unknown source arm {a.source!r}")
+    if set(a.steps) - set(ARENA_NAMES):
+      raise ValueError(f"arm {a.name}: steps for unknown arenas {sorted(set(a.steps))}")
+  by_name = {a.name: a for a in arms}
+  for arm in arms:
+    seen, name = {arm.name}, arm.source
+    while name is not None:
+      if name in seen:
+        raise ValueError(f"arms {', '.join(sorted(seen))} transfer from each other in a cycle")
+      seen.add(name)
+      name = by_name[name].source
+
+
+def _depth(study: Study, arm: Arm) -> int:
+  return 0 if arm.source is None else 1 + _depth(study, study.arm(arm.source))
+
+
+def ordered(study: Study) -> tuple[Arm, ...]:
+  """The arms in dependency order: every source before the arms that transfer from it, and
+  among arms of one depth, sources first (others wait for them), else in study order."""
+  sources = set(study.sources)
+  keyed = [((_depth(study, a), a.name not in sources, i), a) for i, a in enumerate(study.arms)]
+  return tuple(a for _, a in sorted(keyed, key=lambda x: x[0]))
+
+
+@dataclasses.dataclass(frozen=True)
+class Options:
+  """What one call asks of every arm.
+
+  Attributes:
+    seeds: the population's seeds.
+    arena: the arena name the budgets (and train arms) use.
+    root: the folder that holds every study's folder.
+    steps: env steps per member for every arm instead of its own (tests).
+    args: flags every arm gets last (override the study's).
+  """
+
+  seeds: tuple[int, ...] = DEFAULT_SEEDS
+  arena: str = "short"
+  root: str = "runs/studies"
+  steps: int | None = None
+  args: tuple[str, ...] = ()
+
+
+@dataclasses.dataclass(frozen=True)
+class Task:
+  """One arm of one call: its entry point and arguments (without a time budget).
+
+  Attributes:
+    arm: the arm's name.
+    entry: 'train' or 'transfer'.
+    argv: the entry point's arguments.
+    run_dir: the arm's run directory.
+    source: the arm it transfers from, or None.
+    steps: env steps per member it trains to.
+    seeds: its population's seeds.
+  """
+
+  arm: str
+  entry: str
+  argv: tuple[str, ...]
+  run_dir: str
+  source: str | None
+  steps: int
+  seeds: tuple[int, ...]
+
+  @property
+  def log_path(self) -> str:
+    """Where its process's output goes (`--jobs` > 1): `ROOT/NAME/<arm>.log`."""
+    return self.run_dir + ".log"
+
+
+def study_dir(study: Study, opts: Options) -> str:
+  return os.path.join(opts.root, study.name)
+
+
+def arm_steps(arm: Arm, opts: Options) -> int:
+  """The env steps per member `arm` trains to on the options' arena.
+
+  Raises:
+    UserError: when the arm has no budget for that arena.
+  """
+  if opts.steps is not None:
+    return opts.steps
+  if opts.arena not in arm.steps:
+    raise UserError(f"arm {arm.name} has no step budget for the {opts.arena} arena")
+  return arm.steps[opts.arena]
+
+
+def task_of(study: Study, arm: Arm, opts: Options) -> Task:
+  """The arm's entry-point arguments: its run, seeds and steps (train arms: the arena;
+  transfers: the source's run, whose arena they keep), the study's flags for the arena, the
+  arm's own flags and the call's extra flags, in that order (later flags win)."""
+  root = study_dir(study, opts)
+  run_dir = os.path.join(root, arm.name)
+  steps = arm_steps(arm, opts)
+  argv = ["--seeds", *map(str, opts.seeds), "--run", run_dir, "--total-steps", str(steps)]
+  if arm.entry == "train":
+    argv += ["--arena", opts.arena]
+  else:
+    argv += ["--ckpt", os.path.join(root, arm.source)]
+  argv += [*study.arena_flags.get(opts.arena, ()), *arm.flags, *opts.args]
+  return Task(arm=arm.name, entry=arm.entry, argv=tuple(argv), run_dir=run_dir,
+              source=arm.source, steps=steps, seeds=tuple(opts.seeds))
+
+
+def plan(study: Study, opts: Options) -> tuple[Task, ...]:
+  """Every arm's task, in dependency order (`ordered`)."""
+  return tuple(task_of(study, arm, opts) for arm in ordered(study))
+
+
+def read_summary(run_dir: str) -> dict | None:
+  path = os.path.join(run_dir, SUMMARY_FILE)
+  if not os.path.isfile(path):
+    return None
+  with open(path) as f:
+    return json.load(f)
+
+
+COMPLETE, INCOMPLETE, NOT_STARTED = "complete", "incomplete", "not started"
+
+
+def status(task: Task) -> str:
+  """COMPLETE when the run's summary says complete at the task's steps and seeds (or more
+  steps), NOT_STARTED when it has no run directory, INCOMPLETE otherwise."""
+  summary = read_summary(task.run_dir)
+  if summary is None:
+    return INCOMPLETE if os.path.isdir(task.run_dir) else NOT_STARTED
+  done = (summary.get("complete") and summary.get("seeds", list(task.seeds)) == list(task.seeds)
+          and min(np.atleast_1d(summary.get("env_steps", 0))) >= task.steps)
+  return COMPLETE if done else INCOMPLETE
+
+
+class Handle(Protocol):
+  """A started arm."""
+
+  def poll(self) -> int | None:
+    """Its exit status, or None while it runs."""
+
+  def last_line(self) -> str:
+    """The last line it printed (what a failure is reported with)."""
+
+
+Launch = Callable[[Task, "float | None"], Handle]
+"""Starts a task with a time budget in seconds (None: no limit)."""
+
+
+def with_budget(task: Task, budget_s: float | None) -> list[str]:
+  """The task's arguments with `--time-budget-s` when there is a budget."""
+  extra = [] if budget_s is None else ["--time-budget-s", f"{max(budget_s, 0.0):.1f}"]
+  return [*task.argv, *extra]
+
+
+@dataclasses.dataclass(frozen=True)
+class Done:
+  """An arm that has already ended (run in this process)."""
+
+  rc: int
+  last: str = ""
+
+  def poll(self) -> int:
+    return self.rc
+
+  def last_line(self) -> str:
+    return self.last
+
+
+def in_process(task: Task, budget_s: float | None) -> Done:
+  """Runs the task in this process (`hrljax.train.main` or `hrljax.transfer.main`), so every
+  arm of a config shares the compiled functions of `hrljax.run.loop.compiled`."""
+  from hrljax import train, transfer
+  main = {"train": train.main, "transfer": transfer.main}[task.entry]
+  try:
+    return Done(main(with_budget(task, budget_s)) or 0)
+  except (UserError, ValueError, FileNotFoundError) as e:
+    print(f"error: {e}", file=sys.stderr)
+    return Done(2, f"error: {e}")
+  except Exception as e:  # a crashing arm is reported; the independent arms still run
+    traceback.print_exc()
+    return Done(1, f"{type(e).__name__}: {e}")
+
+
+PROGRESS_BAR = "%|"
+"""What every redraw of a tqdm bar holds (`desc: 12%|███ | ...`)."""
+
+
+def log_lines(chunks: Iterable[bytes]) -> Iterator[str]:
+  """The lines of a process's output, split at carriage returns and newlines, without
+  progress-bar redraws and blank lines."""
+  decoder = codecs.getincrementaldecoder("utf-8")(errors="replace")
+  rest = ""
+  for chunk in itertools.chain(chunks, [None]):
+    text = rest + (decoder.decode(chunk) if chunk is not None else decoder.decode(b"", True))
+    parts = re.split(r"[\r\n]", text)
+    rest = parts.pop() if chunk is not None else ""
+    yield from (p.rstrip() for p in parts if p.strip() and PROGRESS_BAR not in p)
+
+
+class Child:
+  """An arm's process, its output copied (filtered by `log_lines`) into a log file."""
+
+  def __init__(self, cmd: list[str], env: Mapping[str, str], log_path: str):
+    self._log = open(log_path, "a")
+    self._log.write(f"== {time.strftime('%Y-%m-%d %H:%M:%S')} {shlex.join(cmd)}\n")
+    self._log.flush()
+    self._last = ""
+    try:
+      self._proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                    env=dict(env))
+    except OSError:
+      self._log.close()
+      raise
+    self._pump = threading.Thread(target=self._copy, daemon=True)
+    self._pump.start()
+
+  def _copy(self) -> None:
+    out = self._proc.stdout
+    for line in log_lines(iter(lambda: out.read1(1 << 16), b"")):
+      self._log.write(line + "\n")
+      self._log.flush()
+      self._last = line
+
+  def poll(self) -> int | None:
+    rc = self._proc.poll()
+    if rc is None:
+      return None
+    self._pump.join()
+    if not self._log.closed:
+      self._log.close()
+    return rc
+
+  def last_line(self) -> str:
+    return self._last
+
+
+def module_command(entry: str) -> list[str]:
+  """`python -m <entry's module>` with this interpreter."""
+  return [sys.executable, "-m", ENTRIES[entry]]
+
+
+def subprocesses(jobs: int, command: Callable[[str], list[str]] = module_command) -> Launch:
+  """A launcher of one process per task, each with `GPU_MEMORY / jobs` of the GPU's memory
+  (`XLA_PYTHON_CLIENT_MEM_FRACTION`, at most JAX's default 0.75)."""
+  fraction = min(GPU_MEMORY / jobs, 0.75)
+  env = {**os.environ, "XLA_PYTHON_CLIENT_MEM_FRACTION": f"{fraction:.3f}",
+         "PYTHONUNBUFFERED": "1"}
+
+  def launch(task: Task, budget_s: float | None) -> Handle:
+    os.makedirs(os.path.dirname(task.run_dir), exist_ok=True)
+    try:
+      return Child([*command(task.entry), *with_budget(task, budget_s)], env, task.log_path)
+    except OSError as e:
+      return Done(127, f"cannot start: {e}")
+
+  return launch
+
+
+@dataclasses.dataclass(frozen=True)
+class Budget:
+  """A call's time limit.
+
+  Attributes:
+    deadline: the clock time every arm must have stopped by (None: no limit).
+    margin_s: what an arm's budget leaves before the deadline (`MARGIN_S`).
+    min_start_s: the least budget an arm starts with (`MIN_START_S`).
+  """
+
+  deadline: float | None = None
+  margin_s: float = MARGIN_S
+  min_start_s: float = MIN_START_S
+
+  def left(self, now: float) -> float | None:
+    """The time budget of an arm started at `now` (None: no limit)."""
+    return None if self.deadline is None else self.deadline - now - self.margin_s
+
+
+# Outcomes of one call, per arm (besides COMPLETE and INCOMPLETE).
+SKIPPED, FAILED, WAITING, NO_TIME = "skipped", "failed", "waiting for its source", "no time"
+
+
+@dataclasses.dataclass
+class _Calls:
+  """The scheduler's mutable state: arms to start, arms running, and the outcomes."""
+
+  pending: list[Task]
+  running: dict[str, tuple[Task, Handle]]
+  outcome: dict[str, str]
+
+
+def schedule(tasks: tuple[Task, ...], launch: Launch, jobs: int, budget: Budget,
+             known: Mapping[str, Task] | None = None, clock: Callable[[], float] = time.time,
+             sleep: Callable[[float], None] = time.sleep, log: Callable[[str], None] = print,
+             poll_s: float = 1.0) -> dict[str, str]:
+  """Runs the tasks that are not complete, at most `jobs` at once, each only once its source
+  is complete, none with less than the budget's `min_start_s` left.
+
+  Args:
+    tasks: the arms to run, in dependency order (`plan`).
+    launch: starts one (`in_process`, `subprocesses(...)`, or a fake in tests).
+    jobs: how many run at once.
+    budget: the call's time limit.
+    known: every arm of the study by name (sources not among `tasks` included).
+    clock: the time now, in seconds.
+    sleep: waits between polls of running arms.
+    log: where the one-line reports go.
+    poll_s: seconds between polls.
+
+  Returns:
+    Each task's outcome: SKIPPED (complete before), COMPLETE, INCOMPLETE (stopped by its
+    budget), FAILED, WAITING (its source is not complete) or NO_TIME (not started).
+  """
+  known = {t.arm: t for t in tasks} if known is None else known
+  calls = _Calls(pending=[], running={}, outcome={})
+  for t in tasks:
+    if status(t) == COMPLETE:
+      calls.outcome[t.arm] = SKIPPED
+      log(f"[{t.arm}] complete ({t.steps:,} env steps per member), skipped")
+    else:
+      calls.pending.append(t)
+  while calls.pending or calls.running:
+    _start_ready(calls, launch, jobs, budget, known, clock, log)
+    if not calls.running:
+      break
+    _reap(calls, sleep, log, poll_s)
+  _final_line(tasks, calls.outcome, log)
+  return calls.outcome
+
+
+READY, LATER, NEVER = "ready", "later", "never"
+
+
+def _source_state(task: Task, calls: _Calls, known: Mapping[str, Task]) -> str:
+  """READY when `task` may start (no source, or a complete one that has ended); LATER while
+  its source is to run or running in this call (a process that has written its summary may
+  still be exiting); NEVER when it cannot start (the source ended incomplete or failed, or is
+  not run in this call)."""
+  if task.source is None:
+    return READY
+  if task.source in calls.running or task.source in {t.arm for t in calls.pending}:
+    return LATER
+  return READY if status(known[task.source]) == COMPLETE else NEVER
+
+
+def _start_ready(calls: _Calls, launch: Launch, jobs: int, budget: Budget,
+                 known: Mapping[str, Task], clock, log) -> None:
+  """Starts pending tasks in order while slots are free; tasks whose source cannot complete
+  in this call wait, and once too little time is left none starts."""
+  for task in list(calls.pending):
+    if len(calls.running) >= jobs:
+      return
+    source = _source_state(task, calls, known)
+    if source == LATER:
+      continue
+    calls.pending.remove(task)
+    if source == NEVER:
+      calls.outcome[task.arm] = WAITING
+      log(f"[{task.arm}] waits: its source {task.source} is not complete")
+      continue
+    left = budget.left(clock())
+    if left is not None and left < budget.min_start_s:
+      for t in [task, *calls.pending]:
+        calls.outcome[t.arm] = NO_TIME
+        log(f"[{t.arm}] not started: {max(left, 0):.0f} s left")
+      calls.pending.clear()
+      return
+    limit = "no time limit" if left is None else f"time budget {left:.0f} s"
+    log(f"[{task.arm}] started ({limit}): {task.entry} {shlex.join(task.argv)}")
+    calls.running[task.arm] = (task, launch(task, left))
+
+
+def _reap(calls: _Calls, sleep, log, poll_s: float) -> None:
+  """Waits until at least one running arm has ended and records how each ended."""
+  while True:
+    ended = {name: rc for name, (_, h) in calls.running.items() if (rc := h.poll()) is not None}
+    if ended:
+      break
+    sleep(poll_s)
+  for name, rc in ended.items():
+    task, handle = calls.running.pop(name)
+    calls.outcome[name] = _ended(task, rc, handle, log)
+
+
+def _ended(task: Task, rc: int, handle: Handle, log) -> str:
+  if rc != 0:
+    log(f"[{task.arm}] failed (exit {rc}): {handle.last_line() or 'no output'}")
+    return FAILED
+  summary = read_summary(task.run_dir) or {}
+  steps = summary.get("env_steps", 0)
+  success = summary.get("final_eval", {}).get("success")
+  said = "" if success is None else f", held-out success {100 * success:.0f}% (member mean)"
+  if status(task) == COMPLETE:
+    log(f"[{task.arm}] finished: complete at {steps:,} env steps per member{said}")
+    return COMPLETE
+  log(f"[{task.arm}] finished: stopped at {steps:,} of {task.steps:,} env steps per "
+      f"member{said}")
+  return INCOMPLETE
+
+
+def _final_line(tasks: tuple[Task, ...], outcome: dict[str, str], log) -> None:
+  left = [t.arm for t in tasks if outcome.get(t.arm) not in (SKIPPED, COMPLETE)]
+  if left:
+    log(f"incomplete: {', '.join(f'{a} ({outcome[a]})' for a in left)}; run the same "
+        f"command again to resume")
+  else:
+    log(f"all {len(tasks)} arms complete")
+
+
+def _band(records: list[dict], size: int) -> dict[str, list]:
+  """Held-out success at the evaluation steps every member has: mean, min and max."""
+  per = [{r["env_steps"]: r["success"] for r in metrics.evals(records, i)} for i in range(size)]
+  steps = sorted(set.intersection(*(set(p) for p in per))) if per else []
+  table = np.array([[p[s] for s in steps] for p in per]).reshape(len(per), len(steps))
+  pick = lambda f: f(table, axis=0).tolist() if steps else []
+  return {"steps": steps, "mean": pick(np.mean), "min": pick(np.min), "max": pick(np.max)}
+
+
+def arm_report(task: Task) -> dict:
+  """What an arm's run says: status, steps, per member and over members (see
+  `hrljax.run.metrics.aggregate`), and its held-out success band."""
+  out = {"entry": task.entry, "source": task.source, "status": status(task),
+         "target_steps": task.steps}
+  if not os.path.isfile(os.path.join(task.run_dir, CONFIG_FILE)):
+    return out
+  cfg = load_config(task.run_dir)
+  records = metrics.read(task.run_dir)
+  rows = metrics.member_summaries(records, cfg.member_seeds)
+  summary = read_summary(task.run_dir) or {}
+  out.update({"body": cfg.body, "agent": cfg.agent, "seeds": list(cfg.member_seeds),
+              "env_steps": max((r["env_steps"] for r in records), default=0),
+              "device": summary.get("device"), "members": rows,
+              "aggregate": metrics.aggregate(rows), "curve": _band(records, len(rows))})
+  return out
+
+
+def compare(arm: dict, base: dict, c: Comparison) -> dict:
+  """Per seed both arms have: steps to 50% of each, their ratio and whether the arm's are at
+  most half the baseline's (`experiments.summarize.within_half`)."""
+  mine = {m["seed"]: m["steps_to_50"] for m in arm.get("members", [])}
+  theirs = {m["seed"]: m["steps_to_50"] for m in base.get("members", [])}
+  rows = []
+  for seed in [s for s in mine if s in theirs]:
+    a, b = mine[seed], theirs[seed]
+    rows.append({"seed": seed, "steps_to_50": a, "baseline_steps_to_50": b,
+                 "ratio": a / b if a is not None and b is not None else None,
+                 "half": within_half(a, b)})
+  return {"arm": c.arm, "baseline": c.baseline, "per_seed": rows,
+          "seeds_half": sum(r["half"] for r in rows), "seeds": len(rows)}
+
+
+def report_data(study: Study, tasks: tuple[Task, ...], opts: Options) -> dict:
+  """The report of every arm and comparison, from whatever runs exist."""
+  arms = {t.arm: arm_report(t) for t in tasks}
+  return {"study": study.name, "description": study.description, "arena": opts.arena,
+          "seeds": list(opts.seeds), "root": study_dir(study, opts),
+          "arms": {a.name: arms[a.name] for a in study.arms},
+          "comparisons": [compare(arms[c.arm], arms[c.baseline], c) for c in study.comparisons]}
+
+
+def fmt_steps(n: float | None) -> str:
+  """Env steps in words: 'never' for None, else e.g. '160', '461k', '12.29M'."""
+  if n is None:
+    return "never"
+  if n >= 1e6:
+    return f"{n / 1e6:.2f}M"
+  return f"{n / 1e3:.0f}k" if n >= 1e3 else f"{n:.0f}"
+
+
+def _pct(x: float | None) -> str:
+  return "-" if x is None else f"{100 * x:.0f}%"
+
+
+def _spread(stats: dict, fmt: Callable) -> str:
+  """'mean [min, max]' of a `metrics.aggregate` entry."""
+  if stats["mean"] is None:
+    return "-"
+  return f"{fmt(stats['mean'])} [{fmt(stats['min'])}, {fmt(stats['max'])}]"
+
+
+def _reached(stats: dict, members: int) -> str:
+  if not stats["reached"]:
+    return f"never (0 of {members})"
+  return f"{_spread(stats, fmt_steps)}, {stats['reached']} of {members}"
+
+
+def _arm_row(name: str, r: dict) -> str:
+  if "aggregate" not in r:
+    return f"| {name} | {r['entry']} | - | - | {r['status']} | 0 | - | - | - | - |"
+  agg, p = r["aggregate"], r["aggregate"]["members"]
+  ret = lambda x: f"{x:.1f}"
+  return (f"| {name} | {r['entry']} | {r['body']} | {r['agent']} | {r['status']} | "
+          f"{r['env_steps']:,} of {r['target_steps']:,} | {_reached(agg['steps_to_50'], p)} | "
+          f"{_reached(agg['steps_to_90'], p)} | {_spread(agg['final_success'], _pct)} | "
+          f"{_spread(agg['final_return'], ret)} |")
+
+
+def _comparison_rows(c: dict) -> list[str]:
+  rows = []
+  for r in c["per_seed"]:
+    ratio = "-" if r["ratio"] is None else f"{r['ratio']:.2f}"
+    rows.append(f"| {c['arm']} | {c['baseline']} | {r['seed']} | {fmt_steps(r['steps_to_50'])} "
+                f"| {fmt_steps(r['baseline_steps_to_50'])} | {ratio} | "
+                f"{'yes' if r['half'] else 'no'} |")
+  rows.append(f"| **{c['arm']}** | **{c['baseline']}** | all | | | | "
+              f"**{c['seeds_half']} of {c['seeds']} seeds** |")
+  return rows
+
+
+def _seed_rows(data: dict) -> list[str]:
+  names = list(data["arms"])
+  rows = [f"| seed | {' | '.join(names)} |", "|---:|" + "---|" * len(names)]
+  for seed in data["seeds"]:
+    cells = []
+    for name in names:
+      m = next((m for m in data["arms"][name].get("members", []) if m["seed"] == seed), None)
+      ok = m is not None and m["final_eval"]
+      cells.append(f"{fmt_steps(m['steps_to_50'])} / {_pct(m['final_eval']['success'])}"
+                   if ok else "-")
+    rows.append(f"| {seed} | {' | '.join(cells)} |")
+  return rows
+
+
+def markdown(data: dict) -> str:
+  """The report as markdown: the arms, the comparisons and the per-seed table."""
+  devices = sorted({r["device"] for r in data["arms"].values() if r.get("device")})
+  lines = [f"# {data['study']} ({data['arena']} arena, seeds "
+           f"{' '.join(map(str, data['seeds']))}; {', '.join(devices) or 'no runs yet'})", "",
+           data["description"], "",
+           f"Runs in `{data['root']}`. Held-out success: greedy evaluations on held-out "
+           "layouts. Steps to a level: mean [min, max] over the members that reached it, and how "
+           "many did; final success and return: the last evaluation, mean [min, max] over "
+           "members.", "",
+           "| arm | entry | body | agent | status | env steps per member | steps to 50% "
+           "| steps to 90% | final success | final return |",
+           "|---|---|---|---|---|---:|---|---|---|---|",
+           *(_arm_row(name, r) for name, r in data["arms"].items())]
+  if data["comparisons"]:
+    lines += ["", "### Comparisons: steps to 50% held-out success, seed by seed", "",
+              "| arm | baseline | seed | arm's steps | baseline's steps | ratio | <= 0.5x |",
+              "|---|---|---:|---:|---:|---:|---|"]
+    for c in data["comparisons"]:
+      lines += _comparison_rows(c)
+  lines += ["", "### Per seed: steps to 50% / final held-out success", "", *_seed_rows(data)]
+  return "\n".join(lines) + "\n"
+
+
+def plot_curves(data: dict, path: str) -> None:
+  """Held-out success against env steps, each arm's member mean with its min-max band, one
+  panel per body."""
+  bodies = list(dict.fromkeys(r["body"] for r in data["arms"].values() if "body" in r))
+  fig, axes = plt.subplots(1, max(len(bodies), 1), figsize=(6 * max(len(bodies), 1), 4.5),
+                           squeeze=False)
+  for ax, body in zip(axes[0], bodies):
+    for name, r in data["arms"].items():
+      band = r.get("curve")
+      if r.get("body") != body or not band or not band["steps"]:
+        continue
+      line, = ax.plot(band["steps"], 100 * np.array(band["mean"]), "o-", ms=2, label=name)
+      ax.fill_between(band["steps"], 100 * np.array(band["min"]), 100 * np.array(band["max"]),
+                      color=line.get_color(), alpha=0.15)
+    ax.set(title=body, xlabel="env steps per member", ylim=(-2, 102),
+           ylabel="held-out success (%): mean, min-max band")
+    ax.grid(alpha=0.3)
+    if ax.get_legend_handles_labels()[0]:
+      ax.legend(fontsize=8)
+  if not bodies:
+    axes[0][0].text(0.5, 0.5, "no runs yet", ha="center", va="center")
+  fig.suptitle(f"{data['study']} ({data['arena']} arena, seeds "
+               f"{' '.join(map(str, data['seeds']))})")
+  fig.tight_layout()
+  fig.savefig(path, dpi=100)
+  plt.close(fig)
+
+
+def write_report(study: Study, tasks: tuple[Task, ...], opts: Options, out: str) -> dict:
+  """Writes table.md (keeping its hand-written sections), table.json and curves.png to `out`;
+  returns the report's data."""
+  os.makedirs(out, exist_ok=True)
+  data = report_data(study, tasks, opts)
+  write_markdown(os.path.join(out, "table.md"), markdown(data))
+  with open(os.path.join(out, "table.json"), "w") as f:
+    json.dump(data, f, indent=2)
+  plot_curves(data, os.path.join(out, "curves.png"))
+  return data
+
+
+def _without(skip_dirs: tuple[str, ...], keep_checkpoint: str | None = None):
+  """A tarfile filter dropping `NAME/<arm>/<d>` for d in `skip_dirs`, and every checkpoint but
+  `keep_checkpoint` (a folder name under checkpoints/)."""
+
+  def keep(info: tarfile.TarInfo) -> tarfile.TarInfo | None:
+    parts = info.name.split("/")
+    if len(parts) > 2 and parts[2] in skip_dirs:
+      return None
+    if len(parts) > 3 and parts[2] == CHECKPOINT_DIR and parts[3] != keep_checkpoint:
+      return None
+    return info
+
+  return keep
+
+
+def write_archive(path: str, add: Callable[[tarfile.TarFile], None],
+                  limit: int = PACK_LIMIT) -> list[str]:
+  """Writes a .tgz through `add`; one over `limit` bytes is split into `path.part0`, ...
+  (`cat path.part* | tar xz` restores it), replacing the parts of an earlier pack. Returns the
+  files written."""
+  folder, base = os.path.split(path)
+  for old in os.listdir(folder or "."):
+    if re.fullmatch(re.escape(base) + r"\.part\d+", old):
+      os.remove(os.path.join(folder, old))
+  with tarfile.open(path, "w:gz") as tar:
+    add(tar)
+  if os.path.getsize(path) < limit:
+    return [path]
+  parts = []
+  with open(path, "rb") as f:
+    for i, chunk in enumerate(iter(lambda: f.read(limit - 1), b"")):
+      parts.append(f"{path}.part{i}")
+      with open(parts[-1], "wb") as g:
+        g.write(chunk)
+  os.remove(path)
+  return parts
+
+
+def _add_runs(tasks: tuple[Task, ...], name: str) -> Callable[[tarfile.TarFile], None]:
+  def add(tar: tarfile.TarFile) -> None:
+    for t in tasks:
+      if os.path.isdir(t.run_dir):
+        tar.add(t.run_dir, f"{name}/{t.arm}", filter=_without((CHECKPOINT_DIR, "tensorboard")))
+      if os.path.isfile(t.log_path):
+        tar.add(t.log_path, f"{name}/{t.arm}.log")
+  return add
+
+
+def _add_sources(tasks: tuple[Task, ...], name: str) -> Callable[[tarfile.TarFile], None]:
+  from hrljax.run import checkpoint
+
+  def add(tar: tarfile.TarFile) -> None:
+    for t in tasks:
+      newest = checkpoint.latest_update(os.path.join(t.run_dir, CHECKPOINT_DIR))
+      tar.add(t.run_dir, f"{name}/{t.arm}", filter=_without(("tensorboard",), str(newest)))
+  return add
+
+
+def pack(study: Study, tasks: tuple[Task, ...], report_dir: str, out: str,
+         log: Callable[[str], None] = print) -> list[str]:
+  """Writes the report files, `NAME-runs.tgz` and `NAME-sources.tgz` (source arms that have
+  a checkpoint) to `out`, at most `PACK_FILES` files; returns them. Sources that would need
+  more files are left out, saying so."""
+  os.makedirs(out, exist_ok=True)
+  files = []
+  for name in REPORT_FILES:
+    files.append(shutil.copy(os.path.join(report_dir, name), os.path.join(out, name)))
+  files += write_archive(os.path.join(out, f"{study.name}-runs.tgz"),
+                         _add_runs(tasks, study.name))
+  sources = tuple(t for t in tasks if t.arm in study.sources
+                  and os.path.isdir(os.path.join(t.run_dir, CHECKPOINT_DIR)))
+  if sources:
+    parts = write_archive(os.path.join(out, f"{study.name}-sources.tgz"),
+                          _add_sources(sources, study.name))
+    if len(files) + len(parts) > PACK_FILES:
+      for p in parts:
+        os.remove(p)
+      log(f"pack: the sources need {len(parts)} files, more than the {PACK_FILES} a pack "
+          f"holds with the others; left out")
+    else:
+      files += parts
+  for f in files:
+    log(f"packed {f} ({os.path.getsize(f) / 2**20:.1f} MiB)")
+  return files
+
+
+def _archives(paths: Iterable[str]) -> dict[str, list[str]]:
+  """Archive paths grouped with their parts: {'x.tgz': ['x.tgz.part0', 'x.tgz.part1']}."""
+  groups: dict[str, list[str]] = {}
+  for p in sorted(paths, key=lambda s: [int(t) if t.isdigit() else t
+                                        for t in re.split(r"(\d+)", s)]):
+    groups.setdefault(re.sub(r"\.part\d+$", "", p), []).append(p)
+  return groups
+
+
+def unpack(paths: Iterable[str], root: str, log: Callable[[str], None] = print) -> list[str]:
+  """Extracts packed archives (or their parts) under `root`, leaving out every run whose
+  directory is already there; returns the runs extracted (`NAME/<arm>`)."""
+  restored = []
+  for name, parts in _archives(paths).items():
+    blob = b"".join(open(p, "rb").read() for p in parts)
+    with tarfile.open(fileobj=io.BytesIO(blob), mode="r:gz") as tar:
+      members = tar.getmembers()
+      runs = sorted({"/".join(m.name.split("/")[:2]) for m in members if m.name.count("/")})
+      new = [r for r in runs if not os.path.exists(os.path.join(root, r))]
+      tar.extractall(root, members=[m for m in members
+                                    if "/".join(m.name.split("/")[:2]) in new], filter="data")
+    log(f"unpacked {name}: {', '.join(new) or 'nothing new'} into {root}")
+    restored += new
+  return restored
+
+
+def backend() -> str:
+  """JAX's default backend, asked in a child process so that this one does not take GPU
+  memory from the arms' processes ('cpu' when that fails)."""
+  if os.environ.get("JAX_PLATFORMS", "").strip() == "cpu":
+    return "cpu"
+  try:
+    done = subprocess.run([sys.executable, "-c", "import jax; print(jax.default_backend())"],
+                          capture_output=True, text=True, timeout=300)
+  except (OSError, subprocess.TimeoutExpired):
+    return "cpu"
+  lines = done.stdout.split()
+  return lines[-1] if done.returncode == 0 and lines else "cpu"
+
+
+def parse(argv: list[str]) -> argparse.Namespace:
+  p = argparse.ArgumentParser(prog="experiments.study", description=__doc__,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+  p.add_argument("name", nargs="?", help="the study (see experiments/studies.py)")
+  p.add_argument("--seeds", type=int, nargs="+", default=list(DEFAULT_SEEDS))
+  p.add_argument("--budget-s", type=float, default=DEFAULT_BUDGET_S,
+                 help="this call's time limit in seconds (0: none)")
+  p.add_argument("--arena", choices=ARENA_NAMES, default=None,
+                 help="default: short on a CPU, full on a GPU")
+  p.add_argument("--root", default="runs/studies")
+  p.add_argument("--jobs", type=int, default=None, help="arms at once (default: 1 on a CPU, "
+                 "in this process; 4 on a GPU, one process each)")
+  p.add_argument("--steps", type=int, default=None, help="env steps per member for every arm")
+  p.add_argument("--args", default="", help="flags every arm gets, e.g. '--num-envs 1024'")
+  p.add_argument("--out", default=None, help="the report's folder (default ROOT/NAME/report)")
+  p.add_argument("--pack", default=None, metavar="OUT_DIR")
+  p.add_argument("--unpack", nargs="+", default=[], metavar="TGZ",
+                 help="archives of an earlier --pack to restore under ROOT first")
+  p.add_argument("--only", default=None, help="run only these arms (comma-separated)")
+  p.add_argument("--report-only", action="store_true")
+  return p.parse_args(argv)
+
+
+def resolve(name: str | None, studies: Mapping[str, Study]) -> Study:
+  """The study called `name`.
+
+  Raises:
+    UserError: naming the studies, when `name` is missing or unknown.
+  """
+  if name not in studies:
+    what = "give a study NAME" if name is None else f"unknown study {name!r}"
+    raise UserError(f"{what}; studies: {', '.join(studies)}")
+  return studies[name]
+
+
+def _selected(study: Study, tasks: tuple[Task, ...], only: str | None) -> tuple[Task, ...]:
+  if only is None:
+    return tasks
+  names = [n.strip() for n in only.split(",") if n.strip()]
+  unknown = [n for n in names if n not in {a.name for a in study.arms}]
+  if unknown:
+    raise UserError(f"unknown arm(s) {', '.join(unknown)} of {study.name}; arms: "
+                    f"{', '.join(a.name for a in study.arms)}")
+  return tuple(t for t in tasks if t.arm in names)
+
+
+def main(argv: list[str], studies: Mapping[str, Study] | None = None) -> int:
+  """Runs, reports and packs one study (see the module docstring); 1 when an arm failed."""
+  start = time.time()
+  if studies is None:
+    from experiments.studies import STUDIES as studies
+  args = parse(argv)
+  study = resolve(args.name, studies)
+  known = args.arena is not None and args.jobs is not None
+  gpu = None if known else backend() != "cpu"
+  jobs = args.jobs if args.jobs is not None else (4 if gpu else 1)
+  if jobs < 1:
+    raise UserError(f"--jobs must be at least 1, got {jobs}")
+  opts = Options(seeds=tuple(args.seeds), arena=args.arena or ("full" if gpu else "short"),
+                 root=args.root, steps=args.steps, args=tuple(shlex.split(args.args)))
+  tasks = plan(study, opts)
+  selected = _selected(study, tasks, args.only)
+  if args.unpack:
+    unpack(args.unpack, opts.root)
+  outcome = {}
+  if not args.report_only:
+    budget = Budget(deadline=start + args.budget_s if args.budget_s > 0 else None)
+    launch = in_process if jobs == 1 else subprocesses(jobs)
+    outcome = schedule(selected, launch, jobs, budget, known={t.arm: t for t in tasks})
+  out = args.out or os.path.join(study_dir(study, opts), "report")
+  data = write_report(study, tasks, opts, out)
+  print(markdown(data))
+  print(f"report: {out}/{{{','.join(REPORT_FILES)}}}")
+  if args.pack:
+    pack(study, tasks, out, args.pack)
+  return 1 if FAILED in outcome.values() else 0
+
+
+if __name__ == "__main__":
+  sys.exit(cli(main))

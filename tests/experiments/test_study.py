@@ -1,0 +1,508 @@
+"""experiments.study: the paper's studies resolve through the real parsers, the scheduler's
+order and budgets (with a fake launcher and clock), the process path (with a fake entry
+point), the report on hand-written runs, and one tiny study trained, stopped, resumed,
+skipped, reported and packed in this process."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import sys
+import tarfile
+import textwrap
+import time
+
+import numpy as np
+import pytest
+
+from experiments import studies, study
+from experiments.study import (COMPLETE, FAILED, INCOMPLETE, NO_TIME, SKIPPED, WAITING, Arm,
+                               Budget, Comparison, Options, Study)
+from hrljax import train, transfer
+from hrljax.envs import ARENAS
+from hrljax.hrl.config import TrainConfig
+from hrljax.run import checkpoint, configio, metrics
+from hrljax.run.errors import cli
+from tests.run.conftest import tiny_config
+
+SEEDS = (0, 1, 2, 3, 4)
+TINY_FLAGS = ("--env.time-limit", "40", "--num-envs", "8", "--k", "5", "--blocks-per-rollout",
+              "2", "--hl-warmup-steps", "0", "--eval-every", "1", "--eval-envs", "2",
+              "--checkpoint-every", "1", "--hl.num-minibatches", "2", "--hl.update-epochs", "2",
+              "--ll.num-minibatches", "2", "--ll.update-epochs", "2")
+"""`tests.run.conftest.tiny_config` as flags over the CPU machine defaults."""
+
+
+def _value(argv, flag: str) -> str:
+  return argv[len(argv) - 1 - argv[::-1].index(flag) + 1]
+
+
+def _resolve(study_: Study, opts: Options) -> dict[str, TrainConfig]:
+  """Every arm's config through the real parsers, in dependency order; each source's config is
+  written to its run directory for the transfers that read it."""
+  configs = {}
+  for task in study.plan(study_, opts):
+    argv = list(task.argv)
+    if task.entry == "train":
+      args = train.parse(argv, train.machine_defaults(train.preparse_arena(argv)))
+      cfg = args.config
+      cfg.validate()
+      assert args.run == task.run_dir and cfg.env.arena == ARENAS[opts.arena]
+      os.makedirs(task.run_dir)
+      configio.save(cfg, os.path.join(task.run_dir, "config.json"))
+    else:
+      src_dir, src, cfg, hl, ll, run_dir, _, member = transfer.plan(argv)
+      assert src_dir == os.path.join(opts.root, study_.name, task.source)
+      assert run_dir == task.run_dir and member is None and cfg.env == src.env
+      assert cfg.body == _value(argv, "--dst") and src.body == _value(argv, "--src")
+      assert hl == (_value(argv, "--hl") if "--hl" in argv else "frozen")
+      assert cfg.freeze_hl == (src.hierarchical and hl == "frozen")
+      assert ll == (_value(argv, "--ll") if "--ll" in argv else
+                    "fresh" if src.hierarchical else "finetune")
+    assert cfg.member_seeds == SEEDS and cfg.seed == 0
+    assert cfg.total_steps == study_.arm(task.arm).steps[opts.arena]
+    flags = study_.arena_flags.get(opts.arena)
+    if flags:
+      assert cfg.eval_every == int(_value(flags, "--eval-every"))
+    configs[task.arm] = cfg
+  return configs
+
+
+@pytest.mark.parametrize("arena,gpu", [("short", False), ("full", False), ("full", True)])
+def test_every_study_resolves_through_the_real_parsers(tmp_path, monkeypatch, arena, gpu):
+  monkeypatch.setattr(train, "on_gpu", lambda: gpu)
+  configs = {name: _resolve(s, Options(seeds=SEEDS, arena=arena, root=str(tmp_path)))
+             for name, s in studies.STUDIES.items()}
+  ball = configs["fig4-damaged-ball"]
+  assert ball["frozen-finetune"].freeze_hl and not ball["finetune-fresh"].freeze_hl
+  assert (ball["flat-finetune"].agent, ball["flat-finetune"].body) == ("flat", "damaged-ball")
+  assert ball["source"].total_steps == (12_000_000 if arena == "full" else 1_000_000)
+  ant = configs["fig4-damaged-ant"]
+  assert {c.body for c in ant.values()} == {"ant", "ant-3legs", "ant-2legs", "ant-1leg"}
+  assert ant["source"].total_steps == (120_000_000 if arena == "full" else 3_000_000)
+  assert ant["ant-1leg-scratch"].total_steps == (60_000_000 if arena == "full" else 3_000_000)
+  assert configs["fig4-ball-to-ant"]["frozen-fresh"].body == "ant"
+  assert {(c.agent, c.body) for c in configs["fig3"].values()} == {
+      (a, b) for a in ("hrl", "flat", "flat-minimap", "hrl-noguide") for b in ("ball", "ant")}
+  k = configs["fig5-k"]
+  assert {a: (c.k, c.unroll_length) for a, c in k.items()} == {
+      "k1": (1, 40), "k5": (5, 40), "k10": (10, 40), "k20": (20, 40), "k50": (50, 50)}
+  assert [c.guide_metric for c in configs["fig7-metric"].values()] == [
+      "projection", "cosine", "euclidean"]
+
+
+def test_tiny_flags_make_the_tiny_config(tmp_path):
+  """The end-to-end study below trains `tiny_config`, so its arms share compiled functions."""
+  argv = ["--seeds", "0", "1", "--total-steps", "160", "--arena", "short", *TINY_FLAGS]
+  cfg = train.parse(argv, train.machine_defaults("short")).config
+  assert configio.differences(cfg, tiny_config(seeds=(0, 1))) == []
+
+
+def test_unknown_study_is_a_one_line_error(tmp_path, capsys):
+  assert cli(study.main, ["fig9"]) == 2
+  err = capsys.readouterr().err.strip().splitlines()
+  assert err == [f"error: unknown study 'fig9'; studies: {', '.join(studies.STUDIES)}"]
+  argv = ["fig3", "--arena", "short", "--jobs", "1", "--only", "hrl-x", "--budget-s", "1",
+          "--root", str(tmp_path)]
+  assert cli(study.main, argv) == 2
+  assert "unknown arm(s) hrl-x of fig3" in capsys.readouterr().err
+
+
+def _arm(name, source=None, steps=160):
+  entry = "transfer" if source else "train"
+  return Arm(name, entry, ("--body", "ball"), source=source, steps={"short": steps})
+
+
+def test_studies_refuse_bad_definitions():
+  with pytest.raises(ValueError, match="unknown source arm 'nope'"):
+    Study("s", "", (_arm("a", source="nope"),))
+  with pytest.raises(ValueError, match="cycle"):
+    Study("s", "", (_arm("a", source="b"), _arm("b", source="a")))
+  with pytest.raises(ValueError, match="repeat"):
+    Study("s", "", (_arm("a"), _arm("a")))
+  with pytest.raises(ValueError, match="unknown arm"):
+    Study("s", "", (_arm("a"),), (Comparison("a", "b"),))
+
+
+DEPS = Study("deps", "three arms", (_arm("t", source="s"), _arm("b"), _arm("s")),
+             (Comparison("t", "b"),))
+
+
+def test_dependency_order_puts_sources_first():
+  assert [a.name for a in study.ordered(DEPS)] == ["s", "b", "t"]
+  tasks = study.plan(DEPS, Options(seeds=(3, 4), root="r"))
+  assert tasks[2].argv[:11] == ("--seeds", "3", "4", "--run", "r/deps/t", "--total-steps", "160",
+                                "--ckpt", "r/deps/s", "--body", "ball")
+  assert "--arena" not in tasks[2].argv and tasks[0].argv[7:9] == ("--arena", "short")
+
+
+class FakeClock:
+  """A clock that moves only when the scheduler sleeps."""
+
+  def __init__(self):
+    self.now = 0.0
+
+  def __call__(self) -> float:
+    return self.now
+
+  def sleep(self, seconds: float) -> None:
+    self.now += seconds
+
+
+def _write_summary(task, complete: bool, steps: int) -> None:
+  os.makedirs(task.run_dir, exist_ok=True)
+  with open(os.path.join(task.run_dir, "summary.json"), "w") as f:
+    json.dump({"complete": complete, "env_steps": steps, "seeds": list(task.seeds),
+               "final_eval": {"success": 0.5}}, f)
+
+
+@dataclasses.dataclass
+class FakeArm:
+  """Ends `duration` fake seconds after its start, or at its time budget (then incomplete),
+  writing the summary a real run would `linger` seconds before it exits."""
+
+  task: study.Task
+  clock: FakeClock
+  end: float
+  complete: bool
+  rc: int
+  linger: float = 0.0
+
+  def poll(self):
+    if self.rc == 0 and self.clock.now >= self.end - self.linger:
+      _write_summary(self.task, self.complete, self.task.steps if self.complete else 80)
+    return None if self.clock.now < self.end else self.rc
+
+  def last_line(self):
+    return "boom" if self.rc else ""
+
+
+class FakeLauncher:
+  def __init__(self, clock, durations, rcs=None, linger=0.0):
+    self.clock, self.durations, self.rcs, self.linger = clock, durations, rcs or {}, linger
+    self.started = []  # (arm, start time, time budget)
+
+  def __call__(self, task, budget_s):
+    self.started.append((task.arm, self.clock.now, budget_s))
+    d = self.durations[task.arm]
+    end = self.clock.now + (d if budget_s is None else min(d, budget_s))
+    return FakeArm(task, self.clock, end, budget_s is None or d <= budget_s,
+                   self.rcs.get(task.arm, 0), self.linger)
+
+
+def _schedule(tasks, launcher, clock, jobs, budget, lines, known=None):
+  return study.schedule(tasks, launcher, jobs, budget, known=known, clock=clock,
+                        sleep=clock.sleep, log=lines.append, poll_s=1.0)
+
+
+def test_one_job_runs_sources_first_and_transfers_after(tmp_path):
+  tasks = study.plan(DEPS, Options(seeds=(0, 1), root=str(tmp_path)))
+  clock, lines = FakeClock(), []
+  launch = FakeLauncher(clock, {"s": 10, "b": 10, "t": 10})
+  out = _schedule(tasks, launch, clock, 1, Budget(), lines)
+  assert launch.started == [("s", 0, None), ("b", 10, None), ("t", 20, None)]
+  assert out == {"s": COMPLETE, "b": COMPLETE, "t": COMPLETE}
+  assert lines[-1] == "all 3 arms complete"
+  assert lines[0].startswith("[s] started (no time limit): train --seeds 0 1 --run ")
+  assert ("[t] finished: complete at 160 env steps per member, held-out success 50% (member "
+          "mean)") in lines
+
+
+def test_parallel_jobs_start_a_transfer_when_its_source_ends(tmp_path):
+  tasks = study.plan(DEPS, Options(seeds=(0, 1), root=str(tmp_path)))
+  clock, lines = FakeClock(), []
+  launch = FakeLauncher(clock, {"s": 10, "b": 30, "t": 5})
+  out = _schedule(tasks, launch, clock, 2, Budget(), lines)
+  assert launch.started == [("s", 0, None), ("b", 0, None), ("t", 10, None)]
+  assert set(out.values()) == {COMPLETE}
+
+
+def test_a_transfer_waits_for_its_source_to_exit(tmp_path):
+  """A source that has written its summary (complete) 3 s before it exits: when another arm
+  ends in between (b at 8 s), the transfer still starts only once the source has ended."""
+  tasks = study.plan(DEPS, Options(seeds=(0, 1), root=str(tmp_path)))
+  clock, lines = FakeClock(), []
+  launch = FakeLauncher(clock, {"s": 10, "b": 8, "t": 5}, linger=3.0)
+  _schedule(tasks, launch, clock, 3, Budget(), lines)
+  assert launch.started == [("s", 0, None), ("b", 0, None), ("t", 10, None)]
+  assert [" ".join(x.split(" ")[:2]) for x in lines[2:5]] == [
+      "[b] finished:", "[s] finished:", "[t] started"]
+
+
+def test_the_budget_stops_arms_and_a_second_call_resumes(tmp_path):
+  tasks = study.plan(DEPS, Options(seeds=(0, 1), root=str(tmp_path)))
+  clock, lines = FakeClock(), []
+  launch = FakeLauncher(clock, {"s": 10, "b": 80, "t": 10})
+  budget = Budget(deadline=100.0, margin_s=30.0, min_start_s=60.0)
+  out = _schedule(tasks, launch, clock, 1, budget, lines)
+  # s gets 100 - 0 - 30 s and completes; b gets 60 s, too few for its 80; t would get 0.
+  assert launch.started == [("s", 0, 70.0), ("b", 10, 60.0)]
+  assert out == {"s": COMPLETE, "b": INCOMPLETE, "t": NO_TIME}
+  assert "[b] finished: stopped at 80 of 160 env steps per member" in lines[-3]
+  assert lines[-2] == "[t] not started: 0 s left"
+  assert lines[-1] == ("incomplete: b (incomplete), t (no time); run the same command again "
+                       "to resume")
+  lines.clear()
+  again = FakeLauncher(clock, {"b": 20, "t": 10})
+  out = _schedule(tasks, again, clock, 1, Budget(deadline=clock.now + 200), lines)
+  assert [a for a, _, _ in again.started] == ["b", "t"]
+  assert out == {"s": SKIPPED, "b": COMPLETE, "t": COMPLETE}
+  assert lines[0] == "[s] complete (160 env steps per member), skipped"
+
+
+def test_a_failed_or_stopped_source_leaves_its_transfer_waiting(tmp_path):
+  tasks = study.plan(DEPS, Options(seeds=(0, 1), root=str(tmp_path)))
+  clock, lines = FakeClock(), []
+  launch = FakeLauncher(clock, {"s": 10, "b": 10, "t": 10}, rcs={"s": 1})
+  out = _schedule(tasks, launch, clock, 2, Budget(), lines)
+  assert out == {"s": FAILED, "b": COMPLETE, "t": WAITING}
+  assert "[s] failed (exit 1): boom" in lines
+  assert "[t] waits: its source s is not complete" in lines
+  # Only the transfer asked for (--only t), its source stopped by an earlier budget: it waits.
+  _write_summary(tasks[0], False, 80)
+  known = {t.arm: t for t in tasks}
+  assert _schedule(tasks[2:], launch, clock, 1, Budget(), [], known) == {"t": WAITING}
+  _write_summary(tasks[0], True, 160)
+  assert _schedule(tasks[2:], launch, clock, 1, Budget(), [], known) == {"t": COMPLETE}
+
+
+def test_complete_means_the_asked_steps_and_seeds(tmp_path):
+  task = study.plan(DEPS, Options(seeds=(0, 1), root=str(tmp_path)))[1]
+  assert study.status(task) == study.NOT_STARTED
+  _write_summary(task, True, 80)
+  assert study.status(task) == INCOMPLETE  # 80 of the asked 160 steps
+  _write_summary(task, True, 240)
+  assert study.status(task) == COMPLETE
+  assert study.status(dataclasses.replace(task, seeds=(0, 2))) == INCOMPLETE
+
+
+FAKE_ENTRY = textwrap.dedent('''
+    import json, os, sys, time
+    entry, argv = sys.argv[1], sys.argv[2:]
+    value = lambda flag: argv[argv.index(flag) + 1]
+    run, start = value("--run"), time.time()
+    os.makedirs(run, exist_ok=True)
+    src = json.load(open(os.path.join(value("--ckpt"), "summary.json"))) if "--ckpt" in argv \\
+        else None
+    sys.stderr.write("hrl-ball x2:  50%|#####     | 80/160 [00:01<00:01]\\r")
+    sys.stderr.flush()
+    print("training", os.path.basename(run), flush=True)
+    time.sleep(0.5)
+    if run.endswith("broken"):
+      print("boom")
+      sys.exit(3)
+    json.dump({"complete": True, "env_steps": int(value("--total-steps")), "seeds": [0, 1]},
+              open(os.path.join(run, "summary.json"), "w"))
+    json.dump({"entry": entry, "argv": argv, "start": start, "end": time.time(),
+               "mem": os.environ["XLA_PYTHON_CLIENT_MEM_FRACTION"], "source": src},
+              open(os.path.join(run, "fake.json"), "w"))
+    ''')
+
+
+def test_processes_share_the_gpu_log_filtered_and_fail_alone(tmp_path):
+  script = tmp_path / "fake_entry.py"
+  script.write_text(FAKE_ENTRY)
+  s = Study("procs", "", (_arm("source"), _arm("broken"), _arm("moved", source="source")))
+  tasks = study.plan(s, Options(seeds=(0, 1), root=str(tmp_path / "runs")))
+  launch = study.subprocesses(2, command=lambda entry: [sys.executable, str(script), entry])
+  lines = []
+  out = study.schedule(tasks, launch, 2, Budget(deadline=time.time() + 1000),
+                       log=lines.append, poll_s=0.05)
+  assert out == {"source": COMPLETE, "broken": FAILED, "moved": COMPLETE}
+  assert "[broken] failed (exit 3): boom" in lines
+  fake = {t.arm: json.load(open(os.path.join(t.run_dir, "fake.json")))
+          for t in tasks if t.arm != "broken"}
+  assert fake["source"]["mem"] == "0.450" and fake["moved"]["entry"] == "transfer"
+  assert fake["moved"]["source"]["complete"] and fake["moved"]["start"] >= fake["source"]["end"]
+  budget = float(_value(fake["source"]["argv"], "--time-budget-s"))
+  assert 900 < budget <= 970
+  log = open(tasks[0].log_path).read().splitlines()
+  assert log[0].startswith("== ") and log[0].endswith(f"--time-budget-s {budget:.1f}")
+  assert log[1:] == ["training source"]
+
+
+def test_log_lines_drop_progress_bars_across_chunks():
+  chunks = [b"run x\nbar: 10%|#   | 1/10\r", b"bar: 20%|##  | 2/10\rupdate 1  ", b"succ",
+            b"ess 50% \xe2\x9c", b"\x93\n\n", b"done"]
+  assert list(study.log_lines(chunks)) == ["run x", "update 1  success 50% \u2713", "done"]
+
+
+def test_log_lines_stream():
+  def output():
+    yield b"first\nsec"
+    raise AssertionError("read on before the first line was handed over")
+
+  assert next(study.log_lines(output())) == "first"
+
+
+STEPS = (0, 100_000, 200_000, 300_000)
+
+
+def _fake_run(root, name, body, seeds, success, source=None, complete=True):
+  """A run directory of a population: `success[i]` is member i's held-out success per
+  evaluation at `STEPS`; the return is 100 x the success."""
+  d = os.path.join(root, name)
+  os.makedirs(d)
+  configio.save(TrainConfig(body=body, seeds=seeds, seed=seeds[0]), os.path.join(d, "config.json"))
+  with open(os.path.join(d, "metrics.jsonl"), "w") as f:
+    for i, member in enumerate(success):
+      for u, (s, x) in enumerate(zip(STEPS, member)):
+        f.write(json.dumps({"kind": "eval", "update": u, "env_steps": s, "member": i,
+                            "success": x, "return": 100 * x, "length": 10}) + "\n")
+  with open(os.path.join(d, "summary.json"), "w") as f:
+    json.dump({"complete": complete, "env_steps": STEPS[-1], "seeds": list(seeds),
+               "device": "cpu"}, f)
+  if source:
+    with open(os.path.join(d, "source.json"), "w") as f:
+      json.dump(source, f)
+
+
+REPORTED = Study("rep", "A hand-written study.", (
+    Arm("source", "train", steps={"short": 300_000}),
+    Arm("scratch", "train", steps={"short": 300_000}),
+    Arm("moved", "transfer", source="source", steps={"short": 300_000}),
+    Arm("late", "train", steps={"short": 400_000})), (Comparison("moved", "scratch"),))
+
+
+def test_report_of_hand_written_runs(tmp_path):
+  opts = Options(seeds=(0, 1), root=str(tmp_path))
+  root = os.path.join(opts.root, "rep")
+  _fake_run(root, "source", "ball", (0, 1), [(0, 1, 1, 1), (0, 0, 0.5, 1)])
+  _fake_run(root, "scratch", "damaged-ball", (0, 1), [(0, 0, 0.25, 0.25), (0, 0, 0, 0.5)])
+  # Seed 0 at 100k (scratch: never); seed 1 at 200k (scratch at 300k: 0.67x, not <= 0.5x).
+  _fake_run(root, "moved", "damaged-ball", (0, 1), [(0, 0.5, 1, 0.75), (0, 0, 0.5, 0.25)])
+  data = study.write_report(REPORTED, study.plan(REPORTED, opts), opts, str(tmp_path / "out"))
+  moved = data["arms"]["moved"]["aggregate"]
+  assert moved["steps_to_50"] == {"mean": 150_000, "std": 50_000, "min": 100_000,
+                                  "max": 200_000, "reached": 2}
+  assert moved["steps_to_90"]["reached"] == 1 and moved["final_success"]["mean"] == 0.5
+  assert data["arms"]["moved"]["curve"] == {"steps": list(STEPS), "mean": [0, 0.25, 0.75, 0.5],
+                                            "min": [0, 0, 0.5, 0.25], "max": [0, 0.5, 1, 0.75]}
+  assert data["arms"]["late"] == {"entry": "train", "source": None, "status": "not started",
+                                  "target_steps": 400_000}
+  (c,) = data["comparisons"]
+  assert [(r["seed"], r["steps_to_50"], r["baseline_steps_to_50"], r["half"])
+          for r in c["per_seed"]] == [(0, 100_000, None, True), (1, 200_000, 300_000, False)]
+  assert c["per_seed"][0]["ratio"] is None and c["per_seed"][1]["ratio"] == pytest.approx(2 / 3)
+  assert c["seeds_half"] == 1
+  text = open(tmp_path / "out" / "table.md").read()
+  assert ("| moved | transfer | damaged-ball | hrl | complete | 300,000 of 300,000 | "
+          "150k [100k, 200k], 2 of 2 | 200k [200k, 200k], 1 of 2 | 50% [25%, 75%] | "
+          "50.0 [25.0, 75.0] |") in text
+  assert "| scratch | train | damaged-ball | hrl | complete | 300,000 of 300,000 | 300k " \
+         "[300k, 300k], 1 of 2 | never (0 of 2) |" in text
+  assert "| late | train | - | - | not started | 0 | - | - | - | - |" in text
+  assert "| moved | scratch | 1 | 200k | 300k | 0.67 | no |" in text
+  assert "| moved | scratch | 0 | 100k | never | - | yes |" in text
+  assert "| **moved** | **scratch** | all | | | | **1 of 2 seeds** |" in text
+  assert "| 1 | 200k / 100% | 300k / 50% | 200k / 25% | - |" in text
+  assert os.path.getsize(tmp_path / "out" / "curves.png") > 10_000
+
+
+def test_archives_over_the_limit_come_in_parts_that_unpack(tmp_path):
+  run = tmp_path / "root" / "s" / "a"
+  os.makedirs(run / "checkpoints" / "3")
+  (run / "config.json").write_text("{}")
+  (run / "checkpoints" / "3" / "blob").write_bytes(np.random.default_rng(0).bytes(5000))
+  add = lambda tar: tar.add(run, "s/a")
+  parts = study.write_archive(str(tmp_path / "s-sources.tgz"), add, limit=2000)
+  assert [os.path.basename(p) for p in parts] == [f"s-sources.tgz.part{i}" for i in range(3)]
+  assert all(os.path.getsize(p) < 2000 for p in parts)
+  (tmp_path / "new").mkdir()
+  assert study.unpack(reversed(parts), str(tmp_path / "new"), log=lambda _: None) == ["s/a"]
+  assert (tmp_path / "new" / "s" / "a" / "checkpoints" / "3" / "blob").read_bytes() == \
+      (run / "checkpoints" / "3" / "blob").read_bytes()
+  assert study.unpack(parts, str(tmp_path / "new"), log=lambda _: None) == []
+  assert study.write_archive(str(tmp_path / "s-sources.tgz"), add) == [
+      str(tmp_path / "s-sources.tgz")]  # under the default limit: one file, old parts gone
+  assert sorted(os.listdir(tmp_path)) == ["new", "root", "s-sources.tgz"]
+
+
+TINY = Study("tiny", "A tiny study: a source, a transfer from it and a run from scratch.", (
+    Arm("source", "train", ("--body", "ball"), steps={"short": 160}),
+    Arm("moved", "transfer", ("--src", "ball", "--dst", "ball", "--hl", "finetune"),
+        source="source", steps={"short": 160}),
+    Arm("scratch", "train", ("--body", "ball"), steps={"short": 160})),
+    (Comparison("moved", "scratch"),))
+"""Every arm has the config `tiny_config(seeds=(0, 1))` (a finetuned HL with a fresh LL on the
+same body changes no field): the three share one entry of `hrljax.run.loop.compiled`, also the
+one of `tests/hrl/test_population.py`'s population of two."""
+
+
+def _files(root: str) -> dict[str, float]:
+  return {os.path.join(d, f): os.path.getmtime(os.path.join(d, f))
+          for d, _, fs in os.walk(root) for f in fs}
+
+
+def test_a_tiny_study_end_to_end(tmp_path, capsys):
+  """Two seeds, 160 env steps: a call whose budget stops both train arms after one update (the
+  transfer waits), a call that resumes them and runs the transfer, and the command line, which
+  skips all three, reports and packs (~2 min on 2 CPU cores with a warm compilation cache)."""
+  root, opts = str(tmp_path / "runs"), Options(seeds=(0, 1), arena="short",
+                                                root=str(tmp_path / "runs"), args=TINY_FLAGS)
+  tasks = study.plan(TINY, opts)
+  quick = Budget(deadline=100.0, margin_s=0.0, min_start_s=0.0)
+  lines = []
+  # 1. A budget of 0.01 s: each started arm stops after its first update (of two).
+  out = study.schedule(tasks, study.in_process, 1, quick, clock=lambda: 99.99,
+                       log=lines.append)
+  assert out == {"source": INCOMPLETE, "scratch": INCOMPLETE, "moved": WAITING}
+  source, moved, scratch = (os.path.join(root, "tiny", a) for a in ("source", "moved", "scratch"))
+  assert json.load(open(os.path.join(source, "summary.json")))["env_steps"] == 80
+  assert checkpoint.latest_update(os.path.join(source, "checkpoints")) == 1
+  assert not os.path.exists(moved)
+  # 2. No limit: both resume to the end and the transfer runs.
+  out = study.schedule(tasks, study.in_process, 1, Budget(), log=lines.append)
+  assert out == {"source": COMPLETE, "scratch": COMPLETE, "moved": COMPLETE}
+  assert "resuming" in capsys.readouterr().out
+  assert json.load(open(os.path.join(moved, "source.json")))["source_run"] == source
+  for run in (source, moved, scratch):
+    s = json.load(open(os.path.join(run, "summary.json")))
+    assert s["complete"] and s["env_steps"] == 160 and s["seeds"] == [0, 1]
+  # 3. The command line: everything is skipped (nothing rewritten), reported and packed.
+  before = _files(os.path.join(root, "tiny"))
+  argv = ["tiny", "--root", root, "--arena", "short", "--jobs", "1", "--seeds", "0", "1",
+          "--args", " ".join(TINY_FLAGS), "--pack", str(tmp_path / "pack")]
+  assert study.main(argv, studies={"tiny": TINY}) == 0
+  printed = capsys.readouterr().out
+  assert "[source] complete (160 env steps per member), skipped" in printed
+  assert "all 3 arms complete" in printed
+  after = _files(os.path.join(root, "tiny"))
+  assert {p: t for p, t in after.items() if "/report/" not in p} == before
+  _check_report(tmp_path, source, moved)
+  _check_pack(tmp_path / "pack", source)
+
+
+def _check_report(tmp_path, source: str, moved: str) -> None:
+  data = json.load(open(tmp_path / "runs" / "tiny" / "report" / "table.json"))
+  records = metrics.read(source)
+  last = [metrics.evals(records, i)[-1] for i in (0, 1)]
+  assert [r["env_steps"] for r in last] == [160, 160]
+  agg = data["arms"]["source"]["aggregate"]
+  assert agg["final_return"]["mean"] == pytest.approx(np.mean([r["return"] for r in last]))
+  assert agg["final_return"]["min"] == pytest.approx(min(r["return"] for r in last))
+  assert agg["final_success"]["mean"] == pytest.approx(np.mean([r["success"] for r in last]))
+  assert data["arms"]["source"]["curve"]["steps"] == [0, 80, 160]
+  assert [m["seed"] for m in data["arms"]["moved"]["members"]] == [0, 1]
+  assert [r["seed"] for r in data["comparisons"][0]["per_seed"]] == [0, 1]
+  text = open(tmp_path / "runs" / "tiny" / "report" / "table.md").read()
+  ret = agg["final_return"]
+  assert f"| {ret['mean']:.1f} [{ret['min']:.1f}, {ret['max']:.1f}] |" in text
+
+
+def _check_pack(pack, source: str) -> None:
+  files = sorted(os.listdir(pack))
+  assert files == ["curves.png", "table.json", "table.md", "tiny-runs.tgz", "tiny-sources.tgz"]
+  with tarfile.open(pack / "tiny-runs.tgz") as tar:
+    names = tar.getnames()
+  assert {n.split("/")[1] for n in names} == {"source", "moved", "scratch"}
+  assert "tiny/moved/metrics.jsonl" in names and "tiny/scratch/summary.json" in names
+  assert not [n for n in names if "/checkpoints" in n or "/tensorboard" in n]
+  with tarfile.open(pack / "tiny-sources.tgz") as tar:
+    names = tar.getnames()
+  assert {n.split("/")[1] for n in names} == {"source"}
+  assert {n.split("/")[3] for n in names if n.count("/") >= 3 and "/checkpoints/" in n} == {"2"}
+  assert "tiny/source/metrics.jsonl" in names and "tiny/source/config.json" in names
+  assert not [n for n in names if "/tensorboard" in n]
+  assert checkpoint.latest_update(os.path.join(source, "checkpoints")) == 2
