@@ -24,7 +24,7 @@ def _leaves_equal(a, b) -> bool:
 
 def _restore(run_dir, cfg):
   return checkpoint.restore(os.path.join(run_dir, loop.CHECKPOINT_DIR),
-                            checkpoint.like(make_train(cfg)))
+                            checkpoint.like(make_train(cfg), cfg.population_size))
 
 
 def test_run_directory_holds_everything(source_run):
@@ -45,23 +45,26 @@ def test_run_directory_holds_everything(source_run):
                                    if k not in ("kind", "update", "env_steps", "member")}
 
 
-def test_resume_continues_exactly(tmp_path, source_run):
+@pytest.mark.parametrize("seeds", [(), (0, 3)], ids=["single", "population"])
+def test_resume_continues_exactly(tmp_path, source_run, seeds):
   """Two updates, stop, resume for two more (evaluating half as often) == four updates in one
-  go."""
-  cfg4 = tiny_config(total_steps=320)
+  go, for a single seed and for a population."""
+  cfg4 = tiny_config(total_steps=320, seeds=seeds)
   straight = str(tmp_path / "straight")
   loop.train(cfg4, straight, log=lambda *_: None)
   split = str(tmp_path / "split")
-  loop.train(tiny_config(), split, log=lambda *_: None)
+  loop.train(tiny_config(seeds=seeds), split, log=lambda *_: None)
   messages = []
-  loop.train(tiny_config(total_steps=320, eval_every=2), split, log=messages.append)
+  loop.train(tiny_config(total_steps=320, eval_every=2, seeds=seeds), split,
+             log=messages.append)
   assert any("resuming" in m for m in messages)
   a, b = _restore(straight, cfg4), _restore(split, cfg4)
   assert int(a.update) == int(b.update) == 4
   assert _leaves_equal(a, b)
-  updates = [r["update"] for r in metrics.read(split) if r["kind"] == "train"]
-  assert updates == [1, 2, 3, 4]
-  assert [r["update"] for r in metrics.read(split) if r["kind"] == "eval"] == [0, 1, 2, 4]
+  for i in range(cfg4.population_size):
+    records = [r for r in metrics.read(split) if metrics.member_of(r) == i]
+    assert [r["update"] for r in records if r["kind"] == "train"] == [1, 2, 3, 4]
+    assert [r["update"] for r in records if r["kind"] == "eval"] == [0, 1, 2, 4]
 
 
 def test_resume_refuses_another_config(source_run):
