@@ -176,8 +176,9 @@ class Rollout:
     return Carry(env=env, decision=decision, rng=rng), block
 
   def start(self, hl: LevelParams | None, key: jax.Array, num_envs: int | None = None,
-            stagger: bool = False) -> Carry:
-    """Resets `num_envs` envs (default: the training batch) and takes the first decision.
+            stagger: bool = False, deterministic: bool = False) -> Carry:
+    """Resets `num_envs` envs (default: the training batch) and takes the first decision (the
+    HL's mode with `deterministic`, as evaluation does).
 
     With `stagger`, each env's first episode starts at a random step count in
     [0, time_limit), so that the batch's episodes do not all end (and restart) together; these
@@ -191,7 +192,7 @@ class Rollout:
       offset = jax.random.randint(k_stagger, (n,), 0, self.cfg.env.time_limit)
       states = states.replace(info=states.info.replace(
           step=offset.astype(jnp.int32), episode_return=jnp.full((n,), jnp.nan)))
-    return Carry(env=states, decision=self.decide(hl, states, k_hl), rng=rng)
+    return Carry(env=states, decision=self.decide(hl, states, k_hl, deterministic), rng=rng)
 
   def run(self, hl: LevelParams | None, ll: LevelParams, carry: Carry, n_blocks: int,
           deterministic: bool = False, restart: bool = True) -> tuple[Carry, Block]:

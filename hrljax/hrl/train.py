@@ -246,7 +246,7 @@ class Trainer:
     """`evaluate` for given parameters."""
     cfg = self.cfg
     rollout = Rollout(cfg, self.eval_env, self.high, self.low)
-    carry = rollout.start(hl, key, num_envs=cfg.eval_envs)
+    carry = rollout.start(hl, key, num_envs=cfg.eval_envs, deterministic=True)
     n_blocks = math.ceil(cfg.env.time_limit / cfg.k)
     _, blocks = rollout.run(hl, ll, carry, n_blocks, deterministic=True, restart=False)
     s = blocks.ll
