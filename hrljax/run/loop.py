@@ -1,5 +1,6 @@
 """The training loop of `make train` and `make transfer`: a run directory around the pure,
-jitted `Population.update` (one or several seeds), with evaluation on held-out layouts, checkpoints, metrics and plots.
+jitted `Population.update` (one or several seeds), with evaluation on held-out layouts,
+checkpoints, metrics and plots.
 
 Run directory:
   config.json           the full `TrainConfig`
