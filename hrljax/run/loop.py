@@ -140,7 +140,7 @@ def member_keys(seeds: tuple[int, ...], offset: int = 0) -> jax.Array:
 
 
 EVAL_KEY_OFFSET = 1_000_003
-"""A member's evaluation keys come from `PRNGKey(seed + EVAL_KEY_OFFSET)`, folded with the update."""
+"""A member's evaluation keys: `PRNGKey(seed + EVAL_KEY_OFFSET)` folded with the update."""
 
 
 def _checkpoint_of(state: TrainState) -> checkpoint.Checkpoint:
