@@ -183,7 +183,8 @@ class Rollout:
     With `stagger`, each env's first episode starts at a random step count in
     [0, time_limit), so that the batch's episodes do not all end (and restart) together; these
     shortened episodes carry a NaN episode return, which keeps them out of the episode
-    statistics (the rewards they earn are unaffected).
+    statistics (the rewards they earn are unaffected). That NaN has the dtype of a stepped
+    env's return (not a weak type), so the first update and the next share one trace.
     """
     k_env, k_hl, k_stagger, rng = jax.random.split(key, 4)
     n = num_envs or self.cfg.num_envs
@@ -191,7 +192,8 @@ class Rollout:
     if stagger:
       offset = jax.random.randint(k_stagger, (n,), 0, self.cfg.env.time_limit)
       states = states.replace(info=states.info.replace(
-          step=offset.astype(jnp.int32), episode_return=jnp.full((n,), jnp.nan)))
+          step=offset.astype(jnp.int32),
+          episode_return=jnp.full((n,), jnp.nan, states.info.episode_return.dtype)))
     return Carry(env=states, decision=self.decide(hl, states, k_hl, deterministic), rng=rng)
 
   def run(self, hl: LevelParams | None, ll: LevelParams, carry: Carry, n_blocks: int,
