@@ -52,6 +52,8 @@ class EnvInfo:
     terminated: () bool, the episode ended by falling, flipping or success.
     truncated: () bool, the episode hit the time limit without terminating.
     success: () bool, the walker crossed the goal line at the corridor's end.
+    unstable: () bool, the last step's physics went non-finite: the state is the last finite
+      one and the episode terminated.
     episode_return: () float32 task return of the episode so far (of the episode that just
       ended, on the step where `done` is set).
   """
@@ -62,6 +64,7 @@ class EnvInfo:
   terminated: jax.Array
   truncated: jax.Array
   success: jax.Array
+  unstable: jax.Array
   episode_return: jax.Array
 
 
@@ -96,6 +99,16 @@ not recomputed by the kinematics). Every other field is derived: `mjx.step` reco
 def _where_state_fields(mask: jax.Array, a: mjx.Data, b: mjx.Data) -> mjx.Data:
   """`a` with its `STATE_FIELDS` taken from `a` where `mask` (a () bool) else from `b`."""
   return a.replace(**{f: jnp.where(mask, getattr(a, f), getattr(b, f)) for f in STATE_FIELDS})
+
+
+FINITE_FIELDS = ("qpos", "qvel", "sensordata")
+"""The `mjx.Data` fields whose non-finite value makes a physics step unstable: the state the
+next step starts from and everything the observation reads."""
+
+
+def _unstable(d: mjx.Data) -> jax.Array:
+  """Whether any of `d`'s `FINITE_FIELDS` holds a NaN or an infinity: () bool."""
+  return ~jnp.all(jnp.stack([jnp.all(jnp.isfinite(getattr(d, f))) for f in FINITE_FIELDS]))
 
 
 def _start_needs_forward(m: mujoco.MjModel) -> bool:
@@ -221,7 +234,7 @@ class CorridorEnv:
     data = self._sync_kinematics(data)
     zero = jnp.zeros((), bool)
     info = EnvInfo(rng=rng, layout=layout, step=jnp.zeros((), jnp.int32), terminated=zero,
-                   truncated=zero, success=zero, episode_return=jnp.zeros(()))
+                   truncated=zero, success=zero, unstable=zero, episode_return=jnp.zeros(()))
     return State(data=data, obs=self._observe(data, layout), reward=jnp.zeros(()), done=zero,
                  info=info)
 
@@ -259,22 +272,28 @@ class CorridorEnv:
 
   def _transition(self, state: State, action: jax.Array):
     """`advance` without the kinematics and the observation: (data, reward, done, info) of the
-    next state; reward and flags read the torso's pose from qpos."""
+    next state; reward and flags read the torso's pose from qpos.
+
+    A step whose physics goes non-finite (`_unstable`) keeps the state fields it started from,
+    so that nothing non-finite is observed, and ends the episode (terminated, `unstable`, zero
+    reward); the rollout resets it at the block's end.
+    """
     cfg = self.cfg
     x_before = self.root_pose(state.data.qpos).pos[0]
     with jax.named_scope("physics"):
       d = self.physics_step(state.data, action, state.info.layout)
+    unstable = _unstable(d)
+    d = _where_state_fields(~unstable, d, state.data)
     pose = self.root_pose(d.qpos)
     x_after = pose.pos[0]
     reward = cfg.forward_reward_weight * (x_after - x_before) / cfg.control_dt
-    unstable = ~(jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel)))
     success = (x_after >= cfg.arena.goal_x) & ~unstable
     terminated = self._fallen(pose) | success | unstable
     step = jnp.where(state.done, 0, state.info.step) + 1
     truncated = (step >= cfg.time_limit) & ~terminated
-    reward = jnp.where(unstable, 0.0, reward)
     info = state.info.replace(
         step=step, terminated=terminated, truncated=truncated, success=success,
+        unstable=unstable,
         episode_return=jnp.where(state.done, 0.0, state.info.episode_return) + reward)
     return d, reward, terminated | truncated, info
 

@@ -69,6 +69,7 @@ class LLStep:
     terminated: (B,) the episode terminated on this step.
     truncated: (B,) the episode hit its time limit on this step.
     success: (B,) the walker reached the goal on this step.
+    unstable: (B,) the env's physics went non-finite on this step (the episode terminated).
     valid: (B,) the episode was still running when this step began.
     pos: (B, 2) walker position after the step, metres.
     episode_return: (B,) task return of the episode up to this step.
@@ -83,6 +84,7 @@ class LLStep:
   terminated: jax.Array
   truncated: jax.Array
   success: jax.Array
+  unstable: jax.Array
   valid: jax.Array
   pos: jax.Array
   episode_return: jax.Array
@@ -154,7 +156,8 @@ class Rollout:
                   task_reward=jnp.where(active, stepped.reward, 0.0),
                   guide_reward=jnp.where(active, guide, 0.0),
                   terminated=active & info.terminated, truncated=active & info.truncated,
-                  success=active & info.success, valid=active, pos=stepped.obs.pos,
+                  success=active & info.success, unstable=active & info.unstable,
+                  valid=active, pos=stepped.obs.pos,
                   episode_return=info.episode_return)
     return stepped, step
 

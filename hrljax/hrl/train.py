@@ -56,6 +56,10 @@ class Metrics:
     episodes: episodes that ended during the rollout.
     return_sum: sum of their task returns.
     success_sum: how many of them reached the goal.
+    unstable_resets: env steps whose physics went non-finite: each ended its episode, which
+      restarted at the block's end, and nothing non-finite was observed.
+    skipped_updates: level updates (LL, HL) of this step that were skipped, the level kept as
+      it was, because their loss, gradient or result held a NaN or an infinity.
   """
 
   ll: PPOTerms
@@ -66,6 +70,8 @@ class Metrics:
   episodes: jax.Array
   return_sum: jax.Array
   success_sum: jax.Array
+  unstable_resets: jax.Array
+  skipped_updates: jax.Array
 
 
 @struct.dataclass
@@ -99,6 +105,22 @@ def _strong(tree):
   """`tree` with every weak type made strong (same dtypes): what a checkpoint restores, so that a
   fresh state and a restored one share one compiled update."""
   return jax.tree.map(lambda x: jnp.asarray(x, dtype=jnp.asarray(x).dtype), tree)
+
+
+def _all_finite(tree) -> jax.Array:
+  """Whether every floating-point leaf of `tree` is finite: () bool."""
+  leaves = [x for x in jax.tree.leaves(tree) if jnp.issubdtype(x.dtype, jnp.floating)]
+  return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
+
+
+def _unless_nonfinite(old: ppo.LevelState, new: ppo.LevelState,
+                      terms: PPOTerms) -> tuple[ppo.LevelState, jax.Array]:
+  """`new`, or `old` when `new` or the loss `terms` hold a NaN or an infinity (a non-finite
+  loss or gradient reaches both); and () float32 1.0 when it skipped `new`, else 0.0. A select,
+  so a finite update passes through bitwise."""
+  ok = _all_finite((new, terms))
+  kept = jax.tree.map(lambda a, b: jnp.where(ok, a, b), new, old)
+  return kept, 1.0 - ok.astype(jnp.float32)
 
 
 def _flatten(tree, axes: int):
@@ -172,17 +194,19 @@ class Trainer:
     return state.replace(carry=self.rollout.start(hl, k_start, stagger=True), rng=rng)
 
   def update(self, state: TrainState) -> tuple[TrainState, Metrics]:
-    """One training step: a rollout of `blocks_per_rollout` blocks, then PPO at both levels."""
+    """One training step: a rollout of `blocks_per_rollout` blocks, then PPO at both levels;
+    a level whose update turns out non-finite keeps its state (`Metrics.skipped_updates`)."""
     cfg = self.cfg
     rng, k_ll, k_hl = jax.random.split(state.rng, 3)
     hl = state.hl.params if state.hl is not None else None
     with jax.named_scope("rollout"):
       carry, blocks = self.rollout.run(hl, state.ll.params, state.carry,
                                        cfg.blocks_per_rollout)
-    ll_state, ll_terms = state.ll, _zero_terms()
+    ll_state, ll_terms, skipped = state.ll, _zero_terms(), jnp.zeros(())
     if not cfg.freeze_ll:
       with jax.named_scope("ll_ppo"):
         ll_state, ll_terms = self._update_ll(state.ll, blocks, carry, k_ll)
+        ll_state, skipped = _unless_nonfinite(state.ll, ll_state, ll_terms)
     hl_state, hl_terms = state.hl, _zero_terms()
     if state.hl is not None and not cfg.freeze_hl:
       train_hl = lambda: self._update_hl(state.hl, blocks, carry, k_hl)
@@ -192,8 +216,10 @@ class Trainer:
                                             lambda: (state.hl, _zero_terms()), train_hl)
         else:
           hl_state, hl_terms = train_hl()
+        hl_state, hl_skipped = _unless_nonfinite(state.hl, hl_state, hl_terms)
+        skipped = skipped + hl_skipped
     new = TrainState(hl=hl_state, ll=ll_state, carry=carry, rng=rng, update=state.update + 1)
-    return new, self._metrics(blocks, ll_terms, hl_terms)
+    return new, self._metrics(blocks, ll_terms, hl_terms, skipped)
 
   def _update_ll(self, level: ppo.LevelState, blocks: Block, carry: Carry,
                  key: jax.Array) -> tuple[ppo.LevelState, PPOTerms]:
@@ -224,7 +250,8 @@ class Trainer:
                                            weights=samples.weight)
     return level.replace(params=level.params.replace(normalizer=normalizer))
 
-  def _metrics(self, blocks: Block, ll_terms: PPOTerms, hl_terms: PPOTerms) -> Metrics:
+  def _metrics(self, blocks: Block, ll_terms: PPOTerms, hl_terms: PPOTerms,
+               skipped: jax.Array) -> Metrics:
     s = blocks.ll
     valid = s.valid.astype(jnp.float32)
     n_valid = jnp.maximum(jnp.sum(valid), 1.0)
@@ -234,7 +261,9 @@ class Trainer:
                    guide_reward=jnp.sum(s.guide_reward) / n_valid, hl_reward=jnp.mean(hl_r),
                    episodes=jnp.sum(ends),
                    return_sum=jnp.sum(jnp.where(ends > 0, s.episode_return, 0.0)),
-                   success_sum=jnp.sum(ends * s.success))
+                   success_sum=jnp.sum(ends * s.success),
+                   unstable_resets=jnp.sum(s.unstable.astype(jnp.float32)),
+                   skipped_updates=skipped)
 
   def evaluate(self, state: TrainState, key: jax.Array) -> EvalMetrics:
     """One greedy episode in each of `cfg.eval_envs` envs on held-out layouts."""

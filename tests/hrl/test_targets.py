@@ -73,7 +73,8 @@ def to_block(raw: Raw) -> Block:
               value=jnp.asarray(raw.value), task_reward=jnp.asarray(raw.task),
               guide_reward=jnp.asarray(raw.guide), terminated=jnp.asarray(raw.term),
               truncated=jnp.asarray(raw.trunc), success=jnp.zeros((N, K, B), bool),
-              valid=jnp.asarray(raw.valid), pos=jnp.zeros((N, K, B, 2)), episode_return=z)
+              unstable=jnp.zeros((N, K, B), bool), valid=jnp.asarray(raw.valid),
+              pos=jnp.zeros((N, K, B, 2)), episode_return=z)
   decision = Decision(subgoal=jnp.zeros((N, B), jnp.int32), logp=jnp.zeros((N, B)),
                       value=jnp.asarray(raw.hl_value), hl_in=jnp.zeros((N, B, 1)),
                       start_pos=jnp.zeros((N, B, 2)))
