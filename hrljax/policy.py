@@ -13,6 +13,7 @@ subgoal whenever the step is 0, every `k` steps. Normalisers are applied inside 
 from __future__ import annotations
 
 import dataclasses
+import sys
 
 import jax
 import jax.numpy as jnp
@@ -97,8 +98,8 @@ _act_jit = jax.jit(_act_impl, static_argnums=(0, 1, 2))
 
 
 def load_population(run_dir: str) -> tuple[TrainConfig, checkpoint.Checkpoint, int]:
-  """The config, newest checkpoint (every member, (P, ...) leaves) and the body's action size
-  of a run directory.
+  """The config, newest readable checkpoint (every member, (P, ...) leaves; a warning line on
+  stderr for each newer one that is unreadable) and the body's action size of a run directory.
 
   Raises:
     UserError: when `run_dir` is not a run directory or holds no readable checkpoint.
@@ -107,11 +108,14 @@ def load_population(run_dir: str) -> tuple[TrainConfig, checkpoint.Checkpoint, i
   trainer = make_train(cfg)
   ckpt_dir = f"{run_dir}/{CHECKPOINT_DIR}"
   try:
-    saved = checkpoint.restore(ckpt_dir, checkpoint.like(trainer, cfg.population_size))
+    saved, unreadable = checkpoint.restore_newest(
+        ckpt_dir, checkpoint.like(trainer, cfg.population_size))
   except FileNotFoundError as e:
     raise UserError(f"{run_dir} holds no checkpoint yet") from e
-  except ValueError as e:
+  except (checkpoint.Unreadable, ValueError) as e:
     raise UserError(f"cannot read the checkpoint of {run_dir}: {e}") from e
+  for _, why in unreadable:
+    print(f"warning: checkpoint {why}; using update {int(saved.update)}", file=sys.stderr)
   return cfg, saved, trainer.env.action_size
 
 

@@ -7,11 +7,21 @@ checkpoint (from the saved key), so a resumed run continues exactly as the unint
 A checkpoint holds a whole population: every leaf has a leading member axis (P, ...) but the
 shared update counter. Checkpoints of the single-seed runs written before populations existed
 have no member axis; `restore` reads them as a population of one.
+
+Each checkpoint folder also holds `DIGEST_FILE`, the SHA-256 of every other file in it, written
+once orbax has committed the folder: `restore` refuses a checkpoint whose files differ from it
+(truncated, overwritten, missing) before orbax reads any of them, and `restore_newest` falls
+back to the newest checkpoint that reads.
 """
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
+import json
+import logging
 import os
+from typing import Iterator
 
 import jax
 import jax.numpy as jnp
@@ -22,6 +32,13 @@ from hrljax.hrl import ppo
 
 KEEP = 3
 """Checkpoints kept per run (older ones are deleted once a newer one is complete)."""
+
+DIGEST_FILE = "digest.json"
+"""In each checkpoint folder: {relative path: SHA-256} of every other file in it."""
+
+
+class Unreadable(Exception):
+  """A checkpoint (or every checkpoint of a folder) cannot be read; the message names it."""
 
 
 @struct.dataclass
@@ -50,7 +67,21 @@ def like(trainer, size: int = 1) -> Checkpoint:
   return Checkpoint(hl=hl, ll=ll, rng=keys, update=jax.ShapeDtypeStruct((), jnp.int32))
 
 
-def _manager(directory: str) -> ocp.CheckpointManager:
+@contextlib.contextmanager
+def _manager(directory: str) -> Iterator[ocp.CheckpointManager]:
+  """An orbax manager of `directory`, its log lines held back (it logs an error line for every
+  damaged checkpoint it lists; `restore` reports those itself, in one line)."""
+  absl = logging.getLogger("absl")
+  level = absl.level
+  absl.setLevel(logging.CRITICAL)
+  try:
+    with _orbax_manager(directory) as m:
+      yield m
+  finally:
+    absl.setLevel(level)
+
+
+def _orbax_manager(directory: str) -> ocp.CheckpointManager:
   return ocp.CheckpointManager(
       os.path.abspath(directory), item_handlers=ocp.StandardCheckpointHandler(),
       options=ocp.CheckpointManagerOptions(max_to_keep=KEEP, create=True,
@@ -65,12 +96,64 @@ def latest_update(directory: str) -> int | None:
     return m.latest_step()
 
 
-def save(directory: str, ckpt: Checkpoint) -> None:
-  """Saves `ckpt` under its update number; orbax writes to a temporary folder and renames it
-  when complete, so a crash never leaves a half-written checkpoint as the latest."""
+def updates(directory: str) -> list[int]:
+  """The update numbers of every complete checkpoint in `directory`, newest first."""
+  if not os.path.isdir(directory):
+    return []
   with _manager(directory) as m:
-    m.save(int(ckpt.update), args=ocp.args.StandardSave(ckpt), force=True)
+    return sorted(m.all_steps(), reverse=True)
+
+
+def save(directory: str, ckpt: Checkpoint) -> None:
+  """Saves `ckpt` under its update number, then its digest; orbax writes to a temporary folder
+  and renames it when complete, so a crash never leaves a half-written checkpoint as the
+  latest (one killed before its digest is written is read without the check)."""
+  step = int(ckpt.update)
+  with _manager(directory) as m:
+    m.save(step, args=ocp.args.StandardSave(ckpt), force=True)
     m.wait_until_finished()
+  folder = os.path.join(directory, str(step))
+  tmp = os.path.join(folder, DIGEST_FILE + ".tmp")
+  with open(tmp, "w") as f:
+    json.dump(_digest(folder), f, indent=0)
+  os.replace(tmp, os.path.join(folder, DIGEST_FILE))
+
+
+def _digest(folder: str) -> dict[str, str]:
+  """{path relative to `folder`: SHA-256} of every file under it but the digest's own."""
+  out = {}
+  for root, _, names in os.walk(folder):
+    for name in names:
+      path = os.path.join(root, name)
+      rel = os.path.relpath(path, folder)
+      if not rel.startswith(DIGEST_FILE):
+        with open(path, "rb") as f:
+          out[rel] = hashlib.sha256(f.read()).hexdigest()
+  return dict(sorted(out.items()))
+
+
+def _check_digest(folder: str) -> None:
+  """Raises Unreadable, naming a file, when `folder`'s files differ from its digest (no
+  digest: nothing to check, as for checkpoints written before digests)."""
+  path = os.path.join(folder, DIGEST_FILE)
+  if not os.path.isfile(path):
+    return
+  try:
+    with open(path) as f:
+      expected = json.load(f)
+  except (OSError, ValueError) as e:
+    raise Unreadable(f"{folder}: its {DIGEST_FILE} is unreadable ({e})") from e
+  found = _digest(folder)
+  bad = sorted(n for n in set(expected) | set(found) if expected.get(n) != found.get(n))
+  if bad:
+    what = ("missing" if bad[0] not in found else "not in its digest" if bad[0] not in expected
+            else "damaged")
+    more = f" (and {len(bad) - 1} more files)" if len(bad) > 1 else ""
+    raise Unreadable(f"{folder}: {bad[0]} is {what}{more}")
+
+
+def _first_line(e: Exception) -> str:
+  return (str(e).strip().splitlines() or [type(e).__name__])[0][:200]
 
 
 def restore(directory: str, like: Checkpoint, update: int | None = None) -> Checkpoint:
@@ -83,14 +166,20 @@ def restore(directory: str, like: Checkpoint, update: int | None = None) -> Chec
 
   Raises:
     FileNotFoundError: when `directory` holds no checkpoint.
+    Unreadable: when the checkpoint's files differ from its digest or orbax cannot read it.
     ValueError: when the checkpoint holds another number of members than `like`.
   """
   with _manager(directory) as m:
     step = m.latest_step() if update is None else update
     if step is None:
       raise FileNotFoundError(f"no checkpoint in {directory}")
+    folder = os.path.join(directory, str(step))
+    _check_digest(folder)
+    try:
+      saved_rng = tuple(m.item_metadata(step)["rng"].shape)
+    except Exception as e:  # orbax's errors for a damaged folder are of many types
+      raise Unreadable(f"{folder}: {_first_line(e)}") from e
     size = like.rng.shape[0]
-    saved_rng = tuple(m.item_metadata(step)["rng"].shape)
     legacy = saved_rng == like.rng.shape[1:]
     if not legacy and saved_rng[:1] != (size,):
       raise ValueError(f"{directory} step {step} holds a population of {saved_rng[0]}, not "
@@ -102,7 +191,10 @@ def restore(directory: str, like: Checkpoint, update: int | None = None) -> Chec
     target = _one_member(like) if legacy else like
     abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=here),
                             target)
-    restored = m.restore(step, args=ocp.args.StandardRestore(abstract))
+    try:
+      restored = m.restore(step, args=ocp.args.StandardRestore(abstract))
+    except Exception as e:  # as above
+      raise Unreadable(f"{folder}: {_first_line(e)}") from e
   if legacy:
     grow = lambda x: x[None]
     restored = restored.replace(hl=jax.tree.map(grow, restored.hl),
@@ -115,3 +207,39 @@ def _one_member(like: Checkpoint) -> Checkpoint:
   drop = lambda x: jax.ShapeDtypeStruct(x.shape[1:], x.dtype)
   return like.replace(hl=jax.tree.map(drop, like.hl), ll=jax.tree.map(drop, like.ll),
                       rng=drop(like.rng))
+
+
+def restore_newest(directory: str,
+                   like: Checkpoint) -> tuple[Checkpoint, list[tuple[int, str]]]:
+  """The newest checkpoint of `directory` that reads (`restore`), and (update, why, in one line
+  naming its folder) of each newer one, which did not.
+
+  Raises:
+    FileNotFoundError: when `directory` holds no checkpoint.
+    Unreadable: when none reads, naming `directory` and the newest's fault.
+    ValueError: when the checkpoints hold another number of members than `like`.
+  """
+  found = updates(directory)
+  if not found:
+    raise FileNotFoundError(f"no checkpoint in {directory}")
+  skipped = []
+  for step in found:
+    try:
+      return restore(directory, like, step), skipped
+    except Unreadable as e:
+      skipped.append((step, str(e)))
+  raise Unreadable(f"no readable checkpoint in {directory} ({len(found)} tried; the newest, "
+                   f"{skipped[0][1]})")
+
+
+def set_aside(directory: str, step: int) -> str:
+  """Moves checkpoint `step` out of `directory` into `<directory>-unreadable/` (keeping it for
+  a post-mortem, out of the way of the checkpoint that will be written under its number);
+  returns where it went."""
+  aside = directory.rstrip(os.sep) + "-unreadable"
+  os.makedirs(aside, exist_ok=True)
+  target, n = os.path.join(aside, str(step)), 1
+  while os.path.exists(target):
+    target, n = os.path.join(aside, f"{step}-{n}"), n + 1
+  os.replace(os.path.join(directory, str(step)), target)
+  return target
