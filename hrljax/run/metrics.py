@@ -31,12 +31,26 @@ LEVELS = (0.5, 0.9)
 
 
 def read(run_dir: str) -> list[dict]:
-  """Every record of a run's metrics file (empty when there is none)."""
+  """Every complete record of a run's metrics file (empty when there is none). A last line
+  without its newline is a record whose append was cut short (the process was killed): it is
+  left out.
+
+  Raises:
+    ValueError: naming the file and line, when a complete line is not a JSON record.
+  """
   path = os.path.join(run_dir, METRICS_FILE)
   if not os.path.exists(path):
     return []
   with open(path) as f:
-    return [json.loads(line) for line in f if line.strip()]
+    complete = f.read().split("\n")[:-1]
+  records = []
+  for number, line in enumerate(complete, start=1):
+    if line.strip():
+      try:
+        records.append(json.loads(line))
+      except ValueError as e:
+        raise ValueError(f"{path} line {number} is not a JSON record ({e})") from e
+  return records
 
 
 def member_of(record: dict) -> int:
