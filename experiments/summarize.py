@@ -22,7 +22,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from hrljax.run import metrics  # noqa: E402
+from hrljax.run import configio, metrics, source  # noqa: E402
 from hrljax.run.loop import SUMMARY_FILE, load_config  # noqa: E402
 
 
@@ -59,12 +59,10 @@ def half_the_steps(steps: int | None, base_steps: int | None) -> str:
 
 
 def source_of(run_dir: str) -> dict | None:
-  """A transfer run's `source.json` (None for a run trained from scratch)."""
-  path = os.path.join(run_dir, "source.json")
-  if not os.path.exists(path):
-    return None
-  with open(path) as f:
-    return json.load(f)
+  """A transfer run's `source.json`, validated (`hrljax.run.source.read`), as a dict (None for
+  a run trained from scratch)."""
+  src = source.read(run_dir)
+  return None if src is None else configio.to_dict(src)
 
 
 NOTES_HEADING = "## "

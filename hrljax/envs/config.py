@@ -8,7 +8,39 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import typing
 from typing import Literal
+
+
+def check_choices(cfg, prefix: str = "") -> None:
+  """Raises ValueError naming the first `Literal` field of the dataclass `cfg` (also one that
+  may be None) whose value is none of its choices; `prefix` is put before the field's name."""
+  for name, hint in typing.get_type_hints(type(cfg)).items():
+    options = [a for a in typing.get_args(hint) if typing.get_origin(a) is Literal]
+    if typing.get_origin(hint) is Literal:
+      options = [hint]
+    if not options:
+      continue
+    choices = typing.get_args(options[0]) + ((None,) if type(None) in typing.get_args(hint)
+                                              else ())
+    value = getattr(cfg, name)
+    if value not in choices:
+      raise ValueError(f"{prefix}{name} must be one of {', '.join(map(repr, choices))}, got "
+                       f"{value!r}")
+
+
+def check_range(name: str, value: float, low: float | None = None, high: float | None = None,
+                low_open: bool = False, high_open: bool = False) -> None:
+  """Raises ValueError naming `name` unless `value` is finite and lies within the bounds
+  (inclusive, or exclusive where `*_open`; None: unbounded)."""
+  ok = isinstance(value, (int, float)) and math.isfinite(value)
+  ok = ok and (low is None or (value > low if low_open else value >= low))
+  ok = ok and (high is None or (value < high if high_open else value <= high))
+  if not ok:
+    lo = "" if low is None else f"{'>' if low_open else '>='} {low:g}"
+    hi = "" if high is None else f"{'<' if high_open else '<='} {high:g}"
+    bounds = " and ".join(b for b in (lo, hi) if b) or "finite"
+    raise ValueError(f"{name} must be {bounds}, got {value}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -52,25 +84,32 @@ class ArenaConfig:
     """The furthest x at which the last wall can stand."""
     return self.first_wall_gap_range[1] + (self.n_walls - 1) * self.spacing_range[1]
 
-  def validate(self) -> None:
-    """Raises ValueError with a one-line message if the arena cannot be built."""
+  def validate(self, prefix: str = "") -> None:
+    """Raises ValueError with a one-line message, naming the field (after `prefix`), if the
+    arena cannot be built."""
+    check_choices(self, prefix)
+    for name in ("width", "wall_thickness", "wall_height", "course_length"):
+      check_range(prefix + name, getattr(self, name), 0.0, low_open=True)
+    check_range(prefix + "goal_margin", self.goal_margin, 0.0)
     lo, hi = self.coverage_range
     if not 0.0 < lo <= hi < 1.0:
-      raise ValueError(f"coverage_range must satisfy 0 < lo <= hi < 1, got {self.coverage_range}")
+      raise ValueError(f"{prefix}coverage_range must satisfy 0 < lo <= hi < 1, got "
+                       f"{self.coverage_range}")
     for name in ("spacing_range", "first_wall_gap_range"):
       a, b = getattr(self, name)
       if not 0.0 < a <= b:
-        raise ValueError(f"{name} must satisfy 0 < lo <= hi, got {(a, b)}")
+        raise ValueError(f"{prefix}{name} must satisfy 0 < lo <= hi, got {(a, b)}")
     if self.n_walls < 1:
-      raise ValueError(f"n_walls must be at least 1, got {self.n_walls}")
+      raise ValueError(f"{prefix}n_walls must be at least 1, got {self.n_walls}")
     if self.last_wall_max_x + self.wall_thickness >= self.goal_x:
       raise ValueError(
           f"the last wall can stand at x={self.last_wall_max_x:g}, past the goal at "
           f"x={self.goal_x:g}: lengthen course_length or shorten spacing_range")
     if self.back_wall_x >= 0.0:
-      raise ValueError(f"back_wall_x must lie behind the start (x < 0), got {self.back_wall_x}")
+      raise ValueError(f"{prefix}back_wall_x must lie behind the start (x < 0), got "
+                       f"{self.back_wall_x}")
     if min(self.train_pool_size, self.eval_pool_size) < 1:
-      raise ValueError("train_pool_size and eval_pool_size must be at least 1")
+      raise ValueError(f"{prefix}train_pool_size and {prefix}eval_pool_size must be at least 1")
 
 
 SHORT_ARENA = ArenaConfig(n_walls=3, course_length=20.0, train_pool_size=256, eval_pool_size=64)
@@ -137,19 +176,30 @@ class EnvConfig:
     """Column of the walker's mark within the window."""
     return int(round(self.minimap_shape[1] * self.minimap_back_fraction))
 
-  def validate(self) -> None:
-    """Raises ValueError with a one-line message if the config is inconsistent."""
-    self.arena.validate()
+  def validate(self, prefix: str = "") -> None:
+    """Raises ValueError with a one-line message, naming the field (after `prefix`), if the
+    config is inconsistent."""
+    self.arena.validate(prefix + "arena.")
+    for name in ("control_dt", "timestep", "minimap_cell", "minimap_length"):
+      check_range(prefix + name, getattr(self, name), 0.0, low_open=True)
+    for name in ("solver_iterations", "ls_iterations"):
+      check_range(prefix + name, getattr(self, name), 1)
+    check_range(prefix + "minimap_back_fraction", self.minimap_back_fraction, 0.0, 1.0,
+                high_open=True)
+    check_range(prefix + "minimap_mark_radius", self.minimap_mark_radius, 0)
+    check_range(prefix + "forward_reward_weight", self.forward_reward_weight)
+    for name in ("init_pos_noise", "init_heading_noise", "init_joint_noise"):
+      check_range(prefix + name, getattr(self, name), 0.0)
     if not math.isclose(self.n_substeps * self.timestep, self.control_dt, rel_tol=1e-6):
-      raise ValueError(f"control_dt={self.control_dt} is not a whole multiple of "
+      raise ValueError(f"{prefix}control_dt={self.control_dt} is not a whole multiple of "
                        f"timestep={self.timestep}")
     if self.n_rays < 2:
-      raise ValueError(f"n_rays must be at least 2, got {self.n_rays}")
+      raise ValueError(f"{prefix}n_rays must be at least 2, got {self.n_rays}")
     if not 0.0 < self.ray_fov_deg < 360.0:
-      raise ValueError(f"ray_fov_deg must lie in (0, 360), got {self.ray_fov_deg}")
+      raise ValueError(f"{prefix}ray_fov_deg must lie in (0, 360), got {self.ray_fov_deg}")
     cells = self.arena.width / self.minimap_cell
     if abs(cells - round(cells)) > 1e-6:
       raise ValueError(f"arena width {self.arena.width} is not a whole number of "
                        f"minimap cells of {self.minimap_cell}")
     if self.time_limit < 1 or self.ray_max <= 0.0:
-      raise ValueError("time_limit and ray_max must be positive")
+      raise ValueError(f"{prefix}time_limit and {prefix}ray_max must be positive")

@@ -9,7 +9,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Literal
 
-from hrljax.envs.config import EnvConfig
+from hrljax.envs.config import EnvConfig, check_choices, check_range
 
 AGENTS = ("hrl", "flat", "flat-minimap", "hrl-noguide")
 """`hrl`: the paper's system. `flat`: a two-stream network like the LL trained on the task
@@ -50,6 +50,18 @@ class PPOConfig:
   reward_scale: float = 1.0
   normalize_advantage: bool = True
 
+  def validate(self, prefix: str = "") -> None:
+    """Raises ValueError with a one-line message naming the field (after `prefix`) that is out
+    of its range."""
+    for name in ("learning_rate", "clip_eps", "max_grad_norm", "reward_scale"):
+      check_range(prefix + name, getattr(self, name), 0.0, low_open=True)
+    check_range(prefix + "discount", self.discount, 0.0, 1.0, low_open=True)
+    check_range(prefix + "gae_lambda", self.gae_lambda, 0.0, 1.0)
+    for name in ("entropy_cost", "value_cost"):
+      check_range(prefix + name, getattr(self, name), 0.0)
+    for name in ("num_minibatches", "update_epochs"):
+      check_range(prefix + name, getattr(self, name), 1)
+
 
 @dataclasses.dataclass(frozen=True)
 class NetConfig:
@@ -71,6 +83,17 @@ class NetConfig:
   conv_features: tuple[int, ...] = (16, 32)
   conv_patches: tuple[int, ...] = (4, 2)
   hl_hidden: tuple[int, ...] = (256,)
+
+  def validate(self, prefix: str = "") -> None:
+    """Raises ValueError with a one-line message naming the field (after `prefix`) that holds a
+    width, channel count or patch size below 1."""
+    for field in dataclasses.fields(self):
+      sizes = getattr(self, field.name)
+      if any(n < 1 for n in sizes):
+        raise ValueError(f"{prefix}{field.name} must hold sizes of at least 1, got {sizes}")
+    if len(self.conv_patches) != len(self.conv_features):
+      raise ValueError(f"{prefix}conv_patches and {prefix}conv_features must have the same "
+                       f"length")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -172,6 +195,7 @@ class TrainConfig:
       raise ValueError(f"unknown body {self.body!r}; valid bodies: {', '.join(BODIES)}")
     if self.agent not in AGENTS:
       raise ValueError(f"unknown agent {self.agent!r}; valid agents: {', '.join(AGENTS)}")
+    check_choices(self)
     if len(set(self.member_seeds)) != len(self.member_seeds):
       raise ValueError(f"seeds repeat: {' '.join(map(str, self.seeds))}; members of one "
                        f"population need distinct seeds")
@@ -183,16 +207,15 @@ class TrainConfig:
         raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
     for level in ("hl", "ll"):
       p = getattr(self, level)
+      p.validate(f"{level}.")
       samples = self.num_envs * (self.blocks_per_rollout if level == "hl" else self.unroll_length)
       if samples % p.num_minibatches:
         raise ValueError(f"{level}.num_minibatches={p.num_minibatches} does not divide the "
                          f"{samples} {level.upper()} samples of a rollout")
-    self.env.validate()
-    n = self.net
-    if len(n.conv_patches) != len(n.conv_features):
-      raise ValueError("net.conv_patches and net.conv_features must have the same length")
+    self.env.validate("env.")
+    self.net.validate("net.")
     scale = 1
-    for p in n.conv_patches:
+    for p in self.net.conv_patches:
       scale *= p
     if any(side % scale for side in self.env.minimap_shape):
       raise ValueError(f"the product of net.conv_patches ({scale}) must divide both sides of the "
