@@ -57,7 +57,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from experiments.summarize import within_half, write_markdown  # noqa: E402
 from hrljax.run import metrics  # noqa: E402
-from hrljax.run.errors import UserError, cli  # noqa: E402
+from hrljax.run.errors import ArgumentParser, UserError, check_writable_dir, cli  # noqa: E402
 from hrljax.run.loop import CHECKPOINT_DIR, CONFIG_FILE, SUMMARY_FILE, load_config  # noqa: E402
 
 ENTRIES = {"train": "hrljax.train", "transfer": "hrljax.transfer"}
@@ -840,9 +840,13 @@ def unpack(paths: Iterable[str], root: str, log: Callable[[str], None] = print) 
   directory is already there; returns the runs extracted (`NAME/<arm>`)."""
   restored = []
   for name, parts in _archives(paths).items():
-    blob = b"".join(open(p, "rb").read() for p in parts)
-    with tarfile.open(fileobj=io.BytesIO(blob), mode="r:gz") as tar:
+    try:
+      blob = b"".join(open(p, "rb").read() for p in parts)
+      tar = tarfile.open(fileobj=io.BytesIO(blob), mode="r:gz")
       members = tar.getmembers()
+    except (OSError, tarfile.TarError, EOFError) as e:
+      raise UserError(f"cannot read the archive {name}: {e}") from e
+    with tar:
       runs = sorted({"/".join(m.name.split("/")[:2]) for m in members if m.name.count("/")})
       new = [r for r in runs if not os.path.exists(os.path.join(root, r))]
       tar.extractall(root, members=[m for m in members
@@ -867,8 +871,8 @@ def backend() -> str:
 
 
 def parse(argv: list[str]) -> argparse.Namespace:
-  p = argparse.ArgumentParser(prog="experiments.study", description=__doc__,
-                              formatter_class=argparse.RawDescriptionHelpFormatter)
+  p = ArgumentParser(prog="experiments.study", description=__doc__,
+                     formatter_class=argparse.RawDescriptionHelpFormatter)
   p.add_argument("name", nargs="?", help="the study (see experiments/studies.py)")
   p.add_argument("--seeds", type=int, nargs="+", default=list(DEFAULT_SEEDS))
   p.add_argument("--budget-s", type=float, default=DEFAULT_BUDGET_S,
@@ -912,6 +916,32 @@ def _selected(study: Study, tasks: tuple[Task, ...], only: str | None) -> tuple[
   return tuple(t for t in tasks if t.arm in names)
 
 
+def _check_options(args: argparse.Namespace) -> None:
+  """Refuses, creating nothing, bad numbers and folders that cannot be written."""
+  if args.steps is not None and args.steps < 1:
+    raise UserError(f"--steps must be at least 1, got {args.steps}")
+  if not args.budget_s >= 0:
+    raise UserError(f"--budget-s must be >= 0 (0: none), got {args.budget_s}")
+  for path, what in ((args.root, "--root"), (args.out, "--out"), (args.pack, "--pack")):
+    if path is not None:
+      check_writable_dir(path, what)
+
+
+def _check_train_flags(tasks: tuple[Task, ...], gpu: bool) -> None:
+  """Parses and validates every train arm's flags as `hrljax.train` will (on the machine
+  defaults of `gpu`), so that a bad `--args` is one error before any arm starts."""
+  from hrljax import train
+  for task in tasks:
+    if task.entry != "train":
+      continue
+    argv = list(task.argv)
+    try:
+      defaults = train.machine_defaults(train.preparse_arena(argv), gpu)
+      train.parse(argv, defaults).config.validate()
+    except (UserError, ValueError) as e:
+      raise UserError(f"arm {task.arm}: {e}") from e
+
+
 def main(argv: list[str], studies: Mapping[str, Study] | None = None) -> int:
   """Runs, reports and packs one study (see the module docstring); 1 when an arm failed."""
   start = time.time()
@@ -926,7 +956,9 @@ def main(argv: list[str], studies: Mapping[str, Study] | None = None) -> int:
     raise UserError(f"--jobs must be at least 1, got {jobs}")
   opts = Options(seeds=tuple(args.seeds), arena=args.arena or ("full" if gpu else "short"),
                  root=args.root, steps=args.steps, args=tuple(shlex.split(args.args)))
+  _check_options(args)
   tasks = plan(study, opts)
+  _check_train_flags(tasks, opts.arena == "full" if gpu is None else gpu)
   selected = _selected(study, tasks, args.only)
   if args.unpack:
     unpack(args.unpack, opts.root)

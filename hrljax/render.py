@@ -43,7 +43,7 @@ from hrljax.envs import ARENAS, BODIES, CorridorEnv, EnvConfig, Obs, State, make
 from hrljax.envs.minimap import map_origin, window_start
 from hrljax.hrl.guiding import SUBGOAL_DIRECTIONS
 from hrljax.run import cache
-from hrljax.run.errors import UserError
+from hrljax.run.errors import UserError, check_writable_dir, parse_flags
 
 RAY_HIT_RGBA = (1.0, 0.35, 0.1, 0.9)
 """Colour of a ray that hits a wall within range, and of its hit marker."""
@@ -99,7 +99,8 @@ class RenderConfig:
     if self.arena is not None and self.arena not in ARENAS:
       raise ValueError(f"unknown arena {self.arena!r}; valid arenas: {', '.join(ARENAS)}")
     if self.run is not None and not os.path.isdir(self.run):
-      raise ValueError(f"run folder {self.run!r} does not exist")
+      what = "is a file, not a folder" if os.path.exists(self.run) else "does not exist"
+      raise ValueError(f"run folder {self.run!r} {what}")
     if self.steps < 1 or (self.fps is not None and self.fps < 1):
       raise ValueError(f"steps and fps must be at least 1, got {self.steps} and {self.fps}")
     if min(self.width, self.height) < 16 or self.width % 2 or self.height % 2:
@@ -425,6 +426,10 @@ def render(setup: Setup, view: View) -> Outputs:
 def _resolve(cfg: RenderConfig, body: str, sim: Sim) -> RenderConfig:
   out = cfg.out or (os.path.join(cfg.run, "render") if cfg.run else
                     os.path.join("runs", f"render-{body}"))
+  try:
+    check_writable_dir(out, "the output folder")
+  except UserError as e:
+    raise ValueError(str(e)) from e
   fps = cfg.fps or max(1, round(1.0 / sim.env.cfg.control_dt))
   m = sim.env.mj_model
   buffer = (m.vis.global_.offwidth, m.vis.global_.offheight)
@@ -468,9 +473,13 @@ def _first_line(e: Exception) -> str:
 def main(argv: list[str] | None = None) -> int:
   """Parses flags, renders, prints the written paths; returns the exit status (2 on bad
   input, 1 when no OpenGL context can be made)."""
-  cfg = tyro.cli(RenderConfig, args=argv, description=(
-      "A picture (3D view with rays and subgoal, minimap) and a video of a walker in the walls "
-      "corridor, acting randomly or as the agent of a training run."))
+  try:
+    cfg = parse_flags(lambda: tyro.cli(RenderConfig, args=argv, description=(
+        "A picture (3D view with rays and subgoal, minimap) and a video of a walker in the "
+        "walls corridor, acting randomly or as the agent of a training run.")))
+  except UserError as e:
+    print(f"error: {e}", file=sys.stderr)
+    return 2
   cache.enable()
   try:
     cfg.validate()

@@ -7,7 +7,6 @@ a short-arena run of a few minutes on a CPU, a full-size run on a GPU.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import sys
 from typing import Annotated, Literal
@@ -19,7 +18,7 @@ from hrljax.envs import ARENAS, make_config
 from hrljax.hrl.config import TrainConfig
 from hrljax.run import loop
 from hrljax.run import cache
-from hrljax.run.errors import UserError, cli
+from hrljax.run.errors import ArgumentParser, UserError, cli, parse_flags
 
 
 @dataclasses.dataclass(frozen=True)
@@ -47,10 +46,10 @@ def on_gpu() -> bool:
   return jax.default_backend() != "cpu"
 
 
-def machine_defaults(arena: str | None) -> TrainConfig:
-  """The embedded default run for this machine: short-arena ball for a few minutes on a CPU,
-  a full-size run on a GPU."""
-  if on_gpu():
+def machine_defaults(arena: str | None, gpu: bool | None = None) -> TrainConfig:
+  """The embedded default run for this machine (or, with `gpu`, for a GPU or a CPU one):
+  short-arena ball for a few minutes on a CPU, a full-size run on a GPU."""
+  if on_gpu() if gpu is None else gpu:
     return TrainConfig(env=make_config(arena or "full"), num_envs=2048,
                        total_steps=100_000_000, hl_warmup_steps=5_000_000, eval_every=25,
                        eval_envs=256, checkpoint_every=50)
@@ -61,7 +60,7 @@ def machine_defaults(arena: str | None) -> TrainConfig:
 
 def preparse_arena(argv: list[str]) -> str | None:
   """The value of `--arena` in `argv`, read before the full parse (it sets defaults)."""
-  p = argparse.ArgumentParser(add_help=False)
+  p = ArgumentParser(add_help=False, prog="hrljax.train")
   p.add_argument("--arena", default=None)
   known, _ = p.parse_known_args(argv)
   if known.arena is not None and known.arena not in ARENAS:
@@ -73,8 +72,13 @@ def parse(argv: list[str], defaults: TrainConfig, prog: str = "hrljax.train") ->
   """Parses `argv` into `TrainArgs` on top of `defaults` (tyro; `--help` exits here).
 
   `--seeds A B ...` makes a population (its first seed is also written as `seed`); `--seed N`
-  alone makes the population of one, even over defaults that held a population."""
-  args = tyro.cli(TrainArgs, args=argv, prog=prog, default=TrainArgs(config=defaults))
+  alone makes the population of one, even over defaults that held a population.
+
+  Raises:
+    UserError: on an unknown flag or a bad value, with tyro's message in one line.
+  """
+  args = parse_flags(lambda: tyro.cli(TrainArgs, args=argv, prog=prog,
+                                      default=TrainArgs(config=defaults)))
   flags = {a.split("=")[0] for a in argv}
   cfg = args.config
   if "--seeds" in flags and cfg.seeds:

@@ -25,7 +25,8 @@ from hrljax.hrl.config import AGENTS, TrainConfig
 from hrljax.hrl import population
 from hrljax.policy import load_population
 from hrljax.run import cache, configio, loop
-from hrljax.run.errors import UserError, cli
+from hrljax.run.errors import ArgumentParser, UserError, cli
+from hrljax.run.source import Source
 from hrljax.train import parse
 
 HL_MODES = ("frozen", "finetune")
@@ -78,7 +79,7 @@ def incompatible(src: TrainConfig, dst: TrainConfig) -> list[str]:
 
 
 def _preparse(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
-  p = argparse.ArgumentParser(add_help=False)
+  p = ArgumentParser(add_help=False, prog="hrljax.transfer")
   p.add_argument("--src")
   p.add_argument("--dst")
   p.add_argument("--ckpt")
@@ -112,7 +113,7 @@ def _check_body(name: str, what: str) -> None:
 
 
 def _requested_agent(rest: list[str]) -> str:
-  p = argparse.ArgumentParser(add_help=False)
+  p = ArgumentParser(add_help=False, prog="hrljax.transfer")
   p.add_argument("--agent", default="hrl")
   agent = p.parse_known_args(rest)[0].agent
   if agent not in AGENTS:
@@ -159,6 +160,7 @@ def plan(argv: list[str]):
     raise UserError(f"the transfer's agent {dst.agent} differs from the source's {src.agent}")
   tag = f"from-{known.src}-hl-{known.hl}-ll-{ll_mode}" if hierarchical else f"from-{known.src}"
   run_dir = args.run or loop.default_run_dir(dst, tag=tag)
+  loop.check_run_dir(run_dir, dst)
   j = known.src_member
   if j is not None and not 0 <= j < src.population_size:
     raise UserError(f"--src-member {j}: the source {src_dir} has members 0-"
@@ -196,11 +198,11 @@ def main(argv: list[str]) -> int:
       raise UserError(f"LL=finetune needs equal LL observation and action sizes; {src.body} and "
                       f"{dst.body} differ: use LL=fresh")
     ll = source_params(saved.ll.params, src_member, size)
-  info = {"source_run": src_dir, "source_update": int(saved.update), "src": src.body,
-          "dst": dst.body, "hl": hl_mode if src.hierarchical else None, "ll": ll_mode,
-          "source_seeds": list(src.member_seeds),
-          "source_members": ([src_member] * size if src_member is not None
-                             else list(range(size)))}
+  info = Source(source_run=src_dir, source_update=int(saved.update), src=src.body, dst=dst.body,
+                hl=hl_mode if src.hierarchical else None, ll=ll_mode,
+                source_seeds=src.member_seeds,
+                source_members=((src_member,) * size if src_member is not None
+                                else tuple(range(size))))
   loop.train(dst, run_dir, hl=hl, ll=ll, source=info, time_budget_s=budget)
   return 0
 

@@ -36,6 +36,7 @@ from hrljax.hrl.agent import LowLevel
 from hrljax.hrl.config import TrainConfig
 from hrljax.hrl.population import Population
 from hrljax.hrl.train import make_train
+from hrljax.run.errors import UserError, check_writable_dir, parse_flags
 from hrljax.run.loop import member_keys
 
 _PACKAGES = ("jax", "jaxlib", "jax-cuda12-plugin", "jax-cuda13-plugin", "mujoco", "mujoco-mjx",
@@ -53,6 +54,13 @@ def train_config(cfg: BenchConfig, num_envs: int, members: int | None = None) ->
 def validate(cfg: BenchConfig) -> None:
   """Raises ValueError with a one-line message on bad input (`cfg` resolved)."""
   cfg.validate()
+  for path, what in ((os.path.dirname(cfg.out or "") or ".", "the --out folder"),
+                     (cfg.profile, "the --profile folder")):
+    if path is not None:
+      try:
+        check_writable_dir(path, what)
+      except UserError as e:
+        raise ValueError(str(e)) from e
   for n in cfg.num_envs:
     tcfg = train_config(cfg, n)
     tcfg.validate()
@@ -289,12 +297,13 @@ def _summary(r: Result) -> str:
 def main(argv: list[str] | None = None) -> int:
   """Parses flags, measures, writes results; returns the exit status (2 on bad input, 1 if a
   part failed)."""
-  cfg = tyro.cli(BenchConfig, args=argv, description=(
-      "Throughput of the walls-corridor physics, env step, HRL training step and Brax's PPO."))
-  cfg = cfg.resolved(jax.default_backend())
   try:
+    cfg = parse_flags(lambda: tyro.cli(BenchConfig, args=argv, description=(
+        "Throughput of the walls-corridor physics, env step, HRL training step and Brax's "
+        "PPO.")))
+    cfg = cfg.resolved(jax.default_backend())
     validate(cfg)
-  except ValueError as e:
+  except (UserError, ValueError) as e:
     print(f"error: {e}", file=sys.stderr)
     return 2
   t0 = time.perf_counter()

@@ -3,6 +3,7 @@ jitted `Population.update` (one or several seeds), with evaluation on held-out l
 checkpoints, metrics and plots.
 
 Run directory:
+  .lock                 held (flock) by the one process training there
   config.json           the full `TrainConfig`
   source.json           (transfer only) where the initial parameters came from
   checkpoints/<update>/ orbax checkpoints (the newest `checkpoint.KEEP`)
@@ -11,6 +12,12 @@ Run directory:
   tensorboard/          the same scalars for TensorBoard, one folder per member
   learning_curve.png    return and success against env steps (members and their mean)
   summary.json          the final evaluation per member and over the population, throughput
+
+Faults it survives: a kill at any point (the next call resumes from the newest complete
+checkpoint, dropping the metrics past it); SIGTERM or SIGINT (a checkpoint at the next update
+boundary, then a normal return); a damaged newest checkpoint (the previous one, with a
+warning); updates that turn non-finite (skipped, counted, and `MAX_SKIPPED_UPDATES` in a row
+stop the run); a second process on the same directory (refused).
 """
 
 from __future__ import annotations
@@ -19,6 +26,8 @@ import dataclasses
 import functools
 import json
 import os
+import signal
+import threading
 import time
 from typing import Any
 
@@ -30,11 +39,11 @@ from hrljax.hrl.agent import LevelParams
 from hrljax.hrl.config import TrainConfig
 from hrljax.hrl.population import Population
 from hrljax.hrl.train import Trainer, TrainState, make_train
-from hrljax.run import checkpoint, configio, metrics, plots
-from hrljax.run.errors import UserError
+from hrljax.run import checkpoint, configio, lock, metrics, plots
+from hrljax.run.errors import RunFailed, UserError, check_writable_dir
+from hrljax.run.source import SOURCE_FILE, Source
 
 CONFIG_FILE = "config.json"
-SOURCE_FILE = "source.json"
 SUMMARY_FILE = "summary.json"
 CHECKPOINT_DIR = "checkpoints"
 
@@ -42,6 +51,9 @@ RESUMABLE_CHANGES = ("total_steps", "eval_every")
 """Config fields a resumed run may change: to train longer, or to evaluate more or less often.
 The traced functions read neither, and evaluation draws its own keys, so no training step
 changes (`checkpoint_every` is not one of them: saving restarts the episodes)."""
+
+MAX_SKIPPED_UPDATES = 5
+"""Updates in a row with a skipped level update (`Metrics.skipped_updates`) that stop a run."""
 
 
 def default_run_dir(cfg: TrainConfig, root: str = "runs", tag: str = "") -> str:
@@ -52,45 +64,73 @@ def default_run_dir(cfg: TrainConfig, root: str = "runs", tag: str = "") -> str:
 
 
 def load_config(run_dir: str) -> TrainConfig:
-  """The config of an existing run.
+  """The config of an existing run, checked as the command line checks it (every field's
+  type, choice and range).
 
   Raises:
-    UserError: when `run_dir` is not a run directory or its config is unreadable.
+    UserError: when `run_dir` is not a run directory or its config is unreadable or invalid,
+      naming the file and the field.
   """
   path = os.path.join(run_dir, CONFIG_FILE)
   if not os.path.isfile(path):
     raise UserError(f"{run_dir} is not a run directory (no {CONFIG_FILE})")
   try:
-    return configio.load(TrainConfig, path)
-  except (ValueError, TypeError, json.JSONDecodeError) as e:
+    cfg = configio.load(TrainConfig, path)
+    cfg.validate()
+  except (OSError, ValueError, TypeError) as e:
     raise UserError(f"cannot read {path}: {e}") from e
+  return cfg
 
 
-def prepare_run_dir(run_dir: str, cfg: TrainConfig, source: dict | None = None) -> bool:
-  """Creates a new run directory or checks an existing one against `cfg`.
+def _entries(run_dir: str) -> list[str]:
+  """What `run_dir` holds besides its lock and files left half-written (`*.tmp`)."""
+  if not os.path.isdir(run_dir):
+    return []
+  return [n for n in os.listdir(run_dir) if n != lock.LOCK_FILE and not n.endswith(".tmp")]
+
+
+def check_run_dir(run_dir: str, cfg: TrainConfig) -> bool:
+  """Refuses, before anything is written, a `run_dir` that cannot take this run.
+
+  Returns:
+    Whether it holds this run already (which then resumes).
+
+  Raises:
+    UserError: when `run_dir` is a file or cannot be written, holds something that is not a
+      run, holds a run of another config (naming the differing fields), or a run that cannot
+      resume.
+  """
+  check_writable_dir(run_dir, "the run directory")
+  if not _entries(run_dir):
+    return False
+  old = load_config(run_dir)
+  diff = configio.differences(old, cfg, ignore=RESUMABLE_CHANGES)
+  if diff:
+    raise UserError(f"{run_dir} holds a run with a different config ({', '.join(diff)}); "
+                    f"give a new RUN= or the same settings to resume")
+  _check_resumable(run_dir)
+  return True
+
+
+def prepare_run_dir(run_dir: str, cfg: TrainConfig, source: Source | None = None) -> bool:
+  """Creates a new run directory or checks an existing one against `cfg` (`check_run_dir`),
+  then writes the config (and, for a new run, the source).
 
   Returns:
     Whether the run resumes (the directory already held this run).
 
   Raises:
-    UserError: when the directory holds a run of another config (naming the differing
-      fields), or holds something that is not a run.
+    UserError: as `check_run_dir`, or when the directory cannot be created.
   """
-  if os.path.isdir(run_dir) and os.listdir(run_dir):
-    old = load_config(run_dir)
-    diff = configio.differences(old, cfg, ignore=RESUMABLE_CHANGES)
-    if diff:
-      raise UserError(f"{run_dir} holds a run with a different config ({', '.join(diff)}); "
-                      f"give a new RUN= or the same settings to resume")
-    _check_resumable(run_dir)
-    configio.save(cfg, os.path.join(run_dir, CONFIG_FILE))
-    return True
-  os.makedirs(run_dir, exist_ok=True)
+  resumed = check_run_dir(run_dir, cfg)
+  try:
+    os.makedirs(run_dir, exist_ok=True)
+  except OSError as e:
+    raise UserError(f"cannot create the run directory {run_dir}: {e.strerror or e}") from e
   configio.save(cfg, os.path.join(run_dir, CONFIG_FILE))
-  if source is not None:
-    with open(os.path.join(run_dir, SOURCE_FILE), "w") as f:
-      json.dump(source, f, indent=2)
-  return False
+  if source is not None and not resumed:
+    configio.save(source, os.path.join(run_dir, SOURCE_FILE))
+  return resumed
 
 
 def _check_resumable(run_dir: str) -> None:
@@ -213,16 +253,27 @@ def _finished_summary(run_dir: str, cfg: TrainConfig,
   return summary if summary.get("complete") else None
 
 
-def _start_state(cfg: TrainConfig, fns: Compiled, ckpt_dir: str, saved_update: int | None,
+def _start_state(cfg: TrainConfig, fns: Compiled, ckpt_dir: str, resume: bool,
                  hl: LevelParams | None, ll: LevelParams | None, log) -> TrainState:
-  """A fresh population state, or the one of the newest checkpoint (episodes restarted)."""
+  """A fresh population state, or the one of the newest readable checkpoint (episodes
+  restarted); each newer, unreadable one is moved aside (`checkpoint.set_aside`) with a
+  one-line warning.
+
+  Raises:
+    UserError: when no checkpoint reads, naming the folder.
+  """
   state = fns.init(member_keys(cfg.member_seeds), hl, ll)
-  if saved_update is None:
+  if not resume:
     return state
   try:
-    saved = checkpoint.restore(ckpt_dir, _checkpoint_of(state), saved_update)
+    saved, unreadable = checkpoint.restore_newest(ckpt_dir, _checkpoint_of(state))
+  except checkpoint.Unreadable as e:
+    raise UserError(f"{e}: the run cannot resume (a new RUN= starts over)") from e
   except ValueError as e:
     raise UserError(str(e)) from e
+  for step, why in unreadable:
+    log(f"warning: checkpoint {why}; moved to {checkpoint.set_aside(ckpt_dir, step)}, "
+        f"resuming from update {int(saved.update)}")
   log(f"resuming {os.path.dirname(ckpt_dir)} at update {int(saved.update)}")
   return fns.restart(TrainState(hl=saved.hl, ll=saved.ll, carry=state.carry, rng=saved.rng,
                                 update=saved.update))
@@ -249,11 +300,58 @@ def _summary(run_dir: str, cfg: TrainConfig, updates: int, wall: float, timed: i
           "aggregate": metrics.aggregate(members)}
 
 
+class _StopOnSignals:
+  """SIGTERM and SIGINT (preemption, Ctrl-C) while training: the first is noted, for the loop
+  to checkpoint and return at the next update boundary; a second interrupts at once
+  (KeyboardInterrupt). Handlers are installed only in the main thread (where Python runs them)
+  and the previous ones restored on exit.
+
+  Attributes:
+    by: the name of the signal that asked to stop ('SIGTERM', 'SIGINT'), or None.
+  """
+
+  SIGNALS = (signal.SIGTERM, signal.SIGINT)
+
+  def __init__(self):
+    self.by = None
+    self._before = {}
+
+  def __enter__(self) -> "_StopOnSignals":
+    if threading.current_thread() is threading.main_thread():
+      self._before = {s: signal.signal(s, self._note) for s in self.SIGNALS}
+    return self
+
+  def __exit__(self, *exc) -> None:
+    for s, handler in self._before.items():
+      signal.signal(s, handler)
+
+  def _note(self, signum: int, frame) -> None:
+    if self.by is not None:
+      raise KeyboardInterrupt
+    self.by = signal.Signals(signum).name
+
+
+def _check_skips(run_dir: str, ckpt_dir: str, u: int, skips: int) -> None:
+  """Raises RunFailed when `skips` updates in a row, the last `u`, were skipped."""
+  if skips < MAX_SKIPPED_UPDATES:
+    return
+  raise RunFailed(f"updates {u - skips + 1}-{u} of {run_dir} all turned non-finite (NaN or "
+                  f"infinite loss, gradient or parameters) and were skipped; stopped with the "
+                  f"last checkpoint, update {checkpoint.latest_update(ckpt_dir)}, intact")
+
+
+def _write_summary(run_dir: str, summary: dict[str, Any]) -> None:
+  tmp = os.path.join(run_dir, SUMMARY_FILE + ".tmp")
+  with open(tmp, "w") as f:
+    json.dump(summary, f, indent=2)
+  os.replace(tmp, os.path.join(run_dir, SUMMARY_FILE))
+
+
 def train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None = None,
-          ll: LevelParams | None = None, source: dict | None = None,
+          ll: LevelParams | None = None, source: Source | None = None,
           time_budget_s: float | None = None, log=print) -> dict[str, Any]:
   """Trains (or resumes) the population run in `run_dir` to `cfg.total_steps` env steps per
-  member.
+  member, holding the directory's lock (`hrljax.run.lock`) throughout.
 
   Args:
     cfg: the run's config (`cfg.member_seeds` are its members).
@@ -269,9 +367,30 @@ def train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None = None,
     log: where one-line messages go.
 
   Returns:
-    The run's summary (also written to `summary.json`).
+    The run's summary (also written to `summary.json`); after SIGTERM or SIGINT, that of the
+    checkpoint written at the next update boundary.
+
+  Raises:
+    UserError: on a directory that cannot take the run (`check_run_dir`), one another process
+      trains in, or a negative time budget, before anything is written.
+    RunFailed: after `MAX_SKIPPED_UPDATES` non-finite updates in a row.
   """
   t_start = time.time()
+  if time_budget_s is not None and not time_budget_s >= 0:
+    raise UserError(f"--time-budget-s must be >= 0, got {time_budget_s}")
+  check_run_dir(run_dir, cfg)
+  try:
+    os.makedirs(run_dir, exist_ok=True)
+  except OSError as e:
+    raise UserError(f"cannot create the run directory {run_dir}: {e.strerror or e}") from e
+  with lock.hold(run_dir), _StopOnSignals() as stop:
+    return _train(cfg, run_dir, hl, ll, source, time_budget_s, log, stop, t_start)
+
+
+def _train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None, ll: LevelParams | None,
+           source: Source | None, time_budget_s: float | None, log, stop: _StopOnSignals,
+           t_start: float) -> dict[str, Any]:
+  """`train` inside the run directory's lock."""
   resumed = prepare_run_dir(run_dir, cfg, source)
   ckpt_dir = os.path.join(run_dir, CHECKPOINT_DIR)
   saved_update = checkpoint.latest_update(ckpt_dir) if resumed else None
@@ -281,7 +400,7 @@ def train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None = None,
         f"(a larger --total-steps trains it further)")
     return finished
   fns = compiled(cfg)
-  state = _start_state(cfg, fns, ckpt_dir, saved_update, hl, ll, log)
+  state = _start_state(cfg, fns, ckpt_dir, saved_update is not None, hl, ll, log)
   start = int(state.update)
   size, per_update = cfg.population_size, cfg.steps_per_update
   eval_keys = member_keys(cfg.member_seeds, EVAL_KEY_OFFSET)
@@ -310,7 +429,7 @@ def train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None = None,
               f"{100 * np.mean(succ):.0f}%{spread}")
     return scalars
 
-  u = start
+  u, skips = start, 0
   try:
     if start == 0:
       last_eval = run_eval(0)
@@ -324,6 +443,7 @@ def train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None = None,
       else:
         train_time += dt
       u += 1
+      skips = skips + 1 if np.any(np.asarray(m.skipped_updates) > 0) else 0
       window.add(m)
       speed = {"seconds": dt, "steps_per_sec": per_update / dt,
                "population_steps_per_sec": size * per_update / dt}
@@ -336,33 +456,36 @@ def train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None = None,
         shown = {"ret": ret, "succ": succ}
       bar.advance(per_update, **shown,
                   eval_succ=float(np.mean([e.get("success", np.nan) for e in last_eval])))
+      _check_skips(run_dir, ckpt_dir, u, skips)
       out_of_time = time_budget_s is not None and time.time() - t_start > time_budget_s
-      last = u == cfg.num_updates or out_of_time
-      if u % cfg.eval_every == 0 or last:
+      last = u == cfg.num_updates or out_of_time or stop.by is not None
+      if u % cfg.eval_every == 0 or (last and stop.by is None):
         last_eval = run_eval(u)
         window = _Window(size)
-      if u % cfg.checkpoint_every == 0 or last:
+      if (u % cfg.checkpoint_every == 0 or last) and not skips:
         checkpoint.save(ckpt_dir, _checkpoint_of(state))
         state = fns.restart(state)
+      if stop.by is not None:
+        log(f"{stop.by}: stopped at update {u}, the last checkpoint is update "
+            f"{checkpoint.latest_update(ckpt_dir)}; resume with RUN={run_dir}")
+        break
       if out_of_time:
         log(f"time budget of {time_budget_s:.0f} s spent at update {u}; resume with "
             f"RUN={run_dir}")
         break
   except KeyboardInterrupt:
-    bar.close()
-    record.close()
     saved = checkpoint.latest_update(ckpt_dir)
     log(f"interrupted at update {u}; the last checkpoint is update {saved}: resume with "
         f"RUN={run_dir}")
     raise
-  bar.close()
-  record.close()
+  finally:
+    bar.close()
+    record.close()
   summary = _summary(run_dir, cfg, u, time.time() - t_start, max(u - start - 1, 0), train_time,
                      first_call_end, last_eval)
-  tmp = os.path.join(run_dir, SUMMARY_FILE + ".tmp")
-  with open(tmp, "w") as f:
-    json.dump(summary, f, indent=2)
-  os.replace(tmp, os.path.join(run_dir, SUMMARY_FILE))
+  _write_summary(run_dir, summary)
+  if stop.by is not None:
+    return summary
   fe = summary["final_eval"]
   log(f"done: {u * per_update:,} env steps{' per member' if size > 1 else ''}; held-out return "
       f"{fe.get('return', 0):.1f}, success {100 * fe.get('success', 0):.0f}%"
