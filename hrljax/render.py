@@ -92,8 +92,8 @@ class RenderConfig:
   camera: Literal["follow", "chase", "overhead"] = "follow"
 
   def validate(self) -> None:
-    """Raises ValueError with a one-line message on bad input; reads nothing but the run's
-    folder's existence."""
+    """Raises ValueError with a one-line message on bad input; reads nothing but whether the
+    run's folder exists and whether the output folder could be written."""
     if self.body is not None and self.body not in BODIES:
       raise ValueError(f"unknown body {self.body!r}; valid bodies: {', '.join(BODIES)}")
     if self.arena is not None and self.arena not in ARENAS:
@@ -110,6 +110,11 @@ class RenderConfig:
       raise ValueError(f"format must be mp4 or gif, got {self.format!r}")
     if self.camera not in ("follow", "chase", "overhead"):
       raise ValueError(f"camera must be follow, chase or overhead, got {self.camera!r}")
+    if self.out is not None:
+      try:
+        check_writable_dir(self.out, "the output folder")
+      except UserError as e:
+        raise ValueError(str(e)) from e
 
 
 class Policy(Protocol):
@@ -426,10 +431,6 @@ def render(setup: Setup, view: View) -> Outputs:
 def _resolve(cfg: RenderConfig, body: str, sim: Sim) -> RenderConfig:
   out = cfg.out or (os.path.join(cfg.run, "render") if cfg.run else
                     os.path.join("runs", f"render-{body}"))
-  try:
-    check_writable_dir(out, "the output folder")
-  except UserError as e:
-    raise ValueError(str(e)) from e
   fps = cfg.fps or max(1, round(1.0 / sim.env.cfg.control_dt))
   m = sim.env.mj_model
   buffer = (m.vis.global_.offwidth, m.vis.global_.offheight)

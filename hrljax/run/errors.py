@@ -68,22 +68,27 @@ class ArgumentParser(argparse.ArgumentParser):
 
 
 _ANSI = re.compile(r"\x1b\[[0-9;]*m")
-_BORDERS = ("╭", "╰")
+_EDGES = "│|╭╮╰╯"
 
 
 def boxed_message(text: str) -> str:
-  """The message of a tyro error box ('╭─ Title ─╮', '│ message │' lines, a rule, a help hint)
-  as one line: its lines before the rule, joined."""
-  parts = []
+  """The message of a tyro error box as one line. The box is a title, the message and a help
+  hint ('For full helptext, ...'), with rules between them, drawn in box characters (the title
+  in the top border) or, on a stream that is not UTF-8, in plain dashes; the message's lines
+  are joined."""
+  title, parts = None, []
   for line in _ANSI.sub("", text).splitlines():
-    stripped = line.strip()
-    if stripped.startswith(_BORDERS):
-      continue
-    inner = stripped.strip("│").strip()
-    if inner and set(inner) <= {"─"}:
+    inner = line.strip().strip(_EDGES).strip()
+    if inner.startswith("For full helptext"):
       break
-    parts.append(inner)
-  return " ".join(" ".join(parts).split()) or "bad command-line flags"
+    words = inner.strip("─").strip()
+    if not words or set(words) <= {"─", "-"}:
+      continue
+    if title is None:
+      title = words
+    else:
+      parts.append(words)
+  return " ".join(" ".join(parts or [title or "bad command-line flags"]).split())
 
 
 def parse_flags(parse: Callable[[], T]) -> T:
@@ -97,11 +102,11 @@ def parse_flags(parse: Callable[[], T]) -> T:
   captured = io.StringIO()
   try:
     with contextlib.redirect_stderr(captured):
-      return parse()
+      parsed = parse()
   except SystemExit as e:
     if e.code not in (0, None):
       raise UserError(boxed_message(captured.getvalue()) + " (see --help)") from None
+    sys.stderr.write(captured.getvalue())
     raise
-  finally:
-    if not captured.getvalue().lstrip().startswith(_BORDERS):
-      sys.stderr.write(captured.getvalue())
+  sys.stderr.write(captured.getvalue())
+  return parsed
