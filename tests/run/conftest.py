@@ -20,6 +20,32 @@ def tiny_config(**overrides) -> TrainConfig:
   return dataclasses.replace(cfg, **overrides)
 
 
+TINY_FLAGS = {"arena": "short", "env.time-limit": "40", "num-envs": "8", "k": "5",
+              "blocks-per-rollout": "2", "hl-warmup-steps": "0", "total-steps": "160",
+              "eval-every": "1", "eval-envs": "2", "checkpoint-every": "1",
+              "hl.num-minibatches": "2", "hl.update-epochs": "2", "ll.num-minibatches": "2",
+              "ll.update-epochs": "2"}
+"""`tiny_config` as `hrljax.train` flags (over the CPU machine defaults), by name."""
+
+
+def tiny_flags(**overrides: str) -> list[str]:
+  """`TINY_FLAGS` as an argv, with `overrides` (names with '_' for '-': `total_steps="560"`)."""
+  flags = {**TINY_FLAGS, **{k.replace("_", "-"): v for k, v in overrides.items()}}
+  return [a for name, value in flags.items() for a in (f"--{name}", value)]
+
+
+REFERENCE_UPDATES = 7
+
+
+@pytest.fixture(scope="session")
+def reference_run(tmp_path_factory) -> str:
+  """An uninterrupted seven-update HRL run of ball (`tiny_config`), in this process: what the
+  runs interrupted by faults must end as, bitwise."""
+  run_dir = str(tmp_path_factory.mktemp("runs") / "hrl-ball-reference")
+  loop.train(tiny_config(total_steps=REFERENCE_UPDATES * 80), run_dir, log=lambda *_: None)
+  return run_dir
+
+
 @pytest.fixture(scope="session")
 def source_run(tmp_path_factory) -> str:
   """A finished two-update HRL run of ball, the source of the transfer tests."""
