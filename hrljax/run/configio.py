@@ -21,8 +21,8 @@ def from_dict(cls: type, data: dict, prefix: str = "") -> Any:
   `data` lacks keep their defaults.
 
   Raises:
-    ValueError: on a field `cls` does not have, or a value of the wrong type, naming the field
-      (dotted, after `prefix`).
+    ValueError: on a field `cls` does not have, one without a default that `data` lacks, or a
+      value of the wrong type, naming the field (dotted, after `prefix`).
   """
   if not isinstance(data, dict):
     raise ValueError(f"{prefix.rstrip('.') or cls.__name__} must be an object of "
@@ -32,6 +32,10 @@ def from_dict(cls: type, data: dict, prefix: str = "") -> Any:
   unknown = sorted(set(data) - names)
   if unknown:
     raise ValueError(f"unknown {cls.__name__} field(s) {', '.join(prefix + u for u in unknown)}")
+  missing = [f.name for f in dataclasses.fields(cls) if f.name not in data
+             and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING]
+  if missing:
+    raise ValueError(f"missing {cls.__name__} field(s) {', '.join(prefix + m for m in missing)}")
   kwargs = {name: _coerce(hints[name], value, prefix + name) for name, value in data.items()}
   return cls(**kwargs)
 

@@ -32,7 +32,8 @@ def two_seeds(tmp_path):
   """Seed 0: transfer reaches 50% at 100k (scratch at 300k). Seed 1: transfer at 200k (scratch
   at 200k), and below scratch at 300k, where the mean over both seeds is below scratch's too."""
   roots = [str(tmp_path / "s0"), str(tmp_path / "s1")]
-  frozen = {"hl": "frozen", "ll": "fresh"}
+  frozen = {"source_run": "runs/ball", "source_update": 3, "src": "ball", "dst": "damaged-ball",
+            "hl": "frozen", "ll": "fresh"}
   _run(roots[0], "scratch", "damaged-ball", 0, (0, 0, 0.25, 0.75))
   _run(roots[0], "frozen", "damaged-ball", 0, (0, 0.5, 1, 1), frozen)
   _run(roots[0], "ball", "ball", 0, (0, 1, 1, 1))

@@ -123,6 +123,7 @@ BAD_SOURCES = [
     ("source_update", -1, "source_update must be >= 0, got -1"),
     ("source_members", [0, 2], "source_members must index the 2 source_seeds, got [0, 2]"),
     ("source_seeds", "0 3", "source_seeds must be a list, got '0 3'"),
+    ("src", None, "src must be a string, got None"),
 ]
 
 
@@ -140,3 +141,10 @@ def test_a_bad_source_file_is_one_line_naming_the_field(tmp_path, name, value, m
     source.read(str(tmp_path))
   assert str(e.value).startswith(f"cannot read {tmp_path}/{SOURCE_FILE}: ")
   assert message in str(e.value) and "\n" not in str(e.value)
+
+
+def test_a_source_file_missing_a_field_names_it(tmp_path):
+  (tmp_path / SOURCE_FILE).write_text(json.dumps({"source_run": "runs/x", "src": "ball",
+                                                  "dst": "ant", "hl": None, "ll": "fresh"}))
+  with pytest.raises(ValueError, match="missing Source field.s. source_update$"):
+    source.read(str(tmp_path))

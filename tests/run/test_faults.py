@@ -134,7 +134,8 @@ class Faulted:
   """A child process that resumed a copy of a one-update run with one fault armed.
 
   Attributes:
-    run: its run directory (after the child ended).
+    path: the run directory it trained in (what the next call resumes).
+    run: a copy of that directory as the child left it.
     rc: its exit status (-9: killed).
     out: what it printed, stdout and stderr.
     ckpts: the names in its checkpoint folder when it ended.
@@ -143,6 +144,7 @@ class Faulted:
       held it (hold faults only).
   """
 
+  path: str
   run: str
   rc: int
   out: str
@@ -169,7 +171,7 @@ def _outcome(proc: subprocess.Popen, run: str, second=None) -> Faulted:
   ckpts = tuple(sorted(os.listdir(os.path.join(run, loop.CHECKPOINT_DIR))))
   text = open(os.path.join(run, metrics.METRICS_FILE)).read()
   snapshot = shutil.copytree(run, run + "-as-left")
-  return Faulted(snapshot, rc, out, ckpts, text, second)
+  return Faulted(run, snapshot, rc, out, ckpts, text, second)
 
 
 @pytest.fixture(scope="module")
@@ -196,33 +198,32 @@ def faulted(tmp_path_factory) -> dict[str, Faulted]:
   return out
 
 
-def _resume(run: str, path: str) -> str:
-  """A copy of `run` at `path`, resumed here to the reference's end."""
-  shutil.copytree(run, path)
-  loop.train(tiny_config(total_steps=int(STEPS)), path, log=quiet)
-  return path
+def _resume(run: str) -> str:
+  """`run` resumed here (the next call with the same RUN) to the reference's end."""
+  loop.train(tiny_config(total_steps=int(STEPS)), run, log=quiet)
+  return run
 
 
-def test_kill_9_while_a_checkpoint_is_written(faulted, reference_run, tmp_path):
+def test_kill_9_while_a_checkpoint_is_written(faulted, reference_run):
   f = faulted["checkpoint"]
   assert f.rc == -signal.SIGKILL and "Traceback" not in f.out
   assert [n for n in f.ckpts if n.startswith("3.")] and "3" not in f.ckpts  # half-saved
   assert _latest(f.run) == 2 and _train_updates(f.run) == [1, 2, 3]
-  _assert_ends_as_the_reference(_resume(f.run, str(tmp_path / "run")), reference_run)
+  _assert_ends_as_the_reference(_resume(f.path), reference_run)
 
 
-def test_kill_9_while_metrics_are_appended(faulted, reference_run, tmp_path):
+def test_kill_9_while_metrics_are_appended(faulted, reference_run):
   f = faulted["metrics"]
   assert f.rc == -signal.SIGKILL and _latest(f.run) == 2
   assert not f.metrics_text.endswith("\n") and f.metrics_text.count('"update": 3') == 1
   assert _train_updates(f.run) == [1, 2]  # the cut-short record left out
-  _assert_ends_as_the_reference(_resume(f.run, str(tmp_path / "run")), reference_run)
+  _assert_ends_as_the_reference(_resume(f.path), reference_run)
 
 
-def test_kill_9_during_a_training_step(faulted, reference_run, tmp_path):
+def test_kill_9_during_a_training_step(faulted, reference_run):
   f = faulted["training"]
   assert f.rc == -signal.SIGKILL and _latest(f.run) == 5
-  _assert_ends_as_the_reference(_resume(f.run, str(tmp_path / "run")), reference_run)
+  _assert_ends_as_the_reference(_resume(f.path), reference_run)
 
 
 def test_a_second_process_is_refused_at_once_naming_the_holder(faulted):
@@ -233,7 +234,7 @@ def test_a_second_process_is_refused_at_once_naming_the_holder(faulted):
   pid = open(os.path.join(faulted["training"].run, ".lock")).read().strip()
   assert rc == 2 and seconds < 60
   assert err.strip().splitlines() == [
-      f"error: {faulted['training'].run.removesuffix('-as-left')} is in use by process {pid}; "
+      f"error: {faulted['training'].path} is in use by process {pid}; "
       f"wait for it to end (or stop it) before training there"]
 
 
