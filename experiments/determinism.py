@@ -18,7 +18,6 @@ import subprocess
 import sys
 import time
 
-import jax
 import numpy as np
 
 from hrljax.run import checkpoint, loop, metrics
@@ -33,12 +32,9 @@ SCHEDULE_KEYS = TIMING_KEYS + WINDOW_KEYS
 RECORD_KEYS = ("kind", "update", "env_steps", "member")
 
 
-def _leaves(run_dir: str) -> list[np.ndarray]:
-  """Every leaf of the run's newest checkpoint."""
-  cfg = loop.load_config(run_dir)
-  like = checkpoint.like(loop.compiled(cfg).trainer, cfg.population_size)
-  saved = checkpoint.restore(os.path.join(run_dir, loop.CHECKPOINT_DIR), like)
-  return [np.asarray(x) for x in jax.tree.leaves(saved)]
+def _leaves(run_dir: str) -> dict[str, np.ndarray]:
+  """Every leaf of the run's newest checkpoint, by its path."""
+  return checkpoint.leaves(os.path.join(run_dir, loop.CHECKPOINT_DIR))
 
 
 def _gaps(a: np.ndarray, b: np.ndarray) -> tuple[bool, float, float]:
@@ -83,12 +79,12 @@ def compare(run_a: str, run_b: str, skip: tuple[str, ...] = TIMING_KEYS) -> dict
   Returns:
     {'params': ..., 'metrics': ...}, each with `bitwise`, `compared` (leaves, or record
     scalars of the records both runs have), `differing`, `max_abs`, `max_rel` and `worst`
-    (where the largest absolute gap is).
+    (the leaf path or record field with the largest absolute gap).
   """
   la, lb = _leaves(run_a), _leaves(run_b)
-  if [x.shape for x in la] != [x.shape for x in lb]:
-    raise UserError(f"{run_a} and {run_b} hold checkpoints of different shapes")
-  params = _summary([(f"leaf {i}", a, b) for i, (a, b) in enumerate(zip(la, lb))])
+  if {k: x.shape for k, x in la.items()} != {k: x.shape for k, x in lb.items()}:
+    raise UserError(f"{run_a} and {run_b} hold checkpoints of different structures")
+  params = _summary([(path, la[path], lb[path]) for path in sorted(la)])
   ra, rb = _records(run_a), _records(run_b)
   pairs = [(f"{k[0]} update {k[1]} member {k[2]}: {name}", ra[k][name], rb[k][name])
            for k in sorted(set(ra) & set(rb)) for name in ra[k]

@@ -25,6 +25,7 @@ from typing import Iterator
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import orbax.checkpoint as ocp
 from flax import struct
 
@@ -207,6 +208,29 @@ def _one_member(like: Checkpoint) -> Checkpoint:
   drop = lambda x: jax.ShapeDtypeStruct(x.shape[1:], x.dtype)
   return like.replace(hl=jax.tree.map(drop, like.hl), ll=jax.tree.map(drop, like.ll),
                       rng=drop(like.rng))
+
+
+def leaves(directory: str, update: int | None = None) -> dict[str, np.ndarray]:
+  """Every leaf of checkpoint `update` (default: the newest) by its path in the saved tree
+  (e.g. "['ll']['params']['nets']..."), read without knowing the trainer's structure, to
+  compare runs; its digest is checked as `restore` checks it.
+
+  Raises:
+    FileNotFoundError: when `directory` holds no checkpoint.
+    Unreadable: as `restore`.
+  """
+  with _manager(directory) as m:
+    step = m.latest_step() if update is None else update
+    if step is None:
+      raise FileNotFoundError(f"no checkpoint in {directory}")
+    folder = os.path.join(directory, str(step))
+    _check_digest(folder)
+    try:
+      tree = m.restore(step, args=ocp.args.StandardRestore())
+    except Exception as e:  # as in `restore`
+      raise Unreadable(f"{folder}: {_first_line(e)}") from e
+  return {jax.tree_util.keystr(path): np.asarray(x)
+          for path, x in jax.tree_util.tree_flatten_with_path(tree)[0]}
 
 
 def restore_newest(directory: str,

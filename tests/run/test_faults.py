@@ -11,7 +11,6 @@ import sys
 import textwrap
 import time
 
-import jax
 import numpy as np
 import pytest
 
@@ -106,9 +105,14 @@ def _wait_for(path: str, proc: subprocess.Popen, timeout: float = 300) -> None:
     time.sleep(0.05)
 
 
-def _restore(run_dir: str) -> checkpoint.Checkpoint:
-  return checkpoint.restore(os.path.join(run_dir, loop.CHECKPOINT_DIR),
-                            checkpoint.like(loop.compiled(tiny_config()).trainer))
+def _leaves(run_dir: str, update: int | None = None) -> dict[str, np.ndarray]:
+  return checkpoint.leaves(os.path.join(run_dir, loop.CHECKPOINT_DIR), update)
+
+
+def _assert_same(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> None:
+  assert a.keys() == b.keys()
+  for path in a:
+    np.testing.assert_array_equal(a[path], b[path], err_msg=path)
 
 
 def _latest(run_dir: str) -> int | None:
@@ -200,7 +204,7 @@ def faulted(tmp_path_factory) -> dict[str, Faulted]:
 
 def _resume(run: str) -> str:
   """`run` resumed here (the next call with the same RUN) to the reference's end."""
-  loop.train(tiny_config(total_steps=int(STEPS)), run, log=quiet)
+  loop.train(tiny_config(total_steps=int(STEPS), eval_every=100), run, log=quiet)
   return run
 
 
@@ -243,11 +247,7 @@ def test_one_config_trains_bitwise_alike_in_two_processes(faulted, reference_run
   updates of the reference, trained in this one: checkpoint 5 and every metrics record
   bitwise equal (CPU)."""
   child = faulted["training"].run
-  like = checkpoint.like(loop.compiled(tiny_config()).trainer)
-  a, b = (checkpoint.restore(os.path.join(r, loop.CHECKPOINT_DIR), like, 5)
-          for r in (child, reference_run))
-  for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
-    np.testing.assert_array_equal(x, y)
+  _assert_same(_leaves(child, 5), _leaves(reference_run, 5))
   assert _train_updates(child) == [1, 2, 3, 4, 5]
   report = determinism.compare(child, reference_run, skip=determinism.SCHEDULE_KEYS)
   assert report["metrics"]["bitwise"] and report["metrics"]["compared"] > 80, report
@@ -270,7 +270,7 @@ def test_a_signal_checkpoints_at_the_next_update_boundary_and_exits_0(sig, tmp_p
 
   before = signal.getsignal(sig)
   monkeypatch.setattr(metrics.MetricsLog, "write", signalling)
-  argv = tiny_flags(total_steps=STEPS, run=run)
+  argv = tiny_flags(total_steps=STEPS, eval_every="100", run=run)
   assert cli(train.main, argv) == 0
   out = capsys.readouterr().out
   assert [line for line in out.splitlines() if sig.name in line] == [
@@ -326,7 +326,7 @@ def test_a_damaged_newest_checkpoint_falls_back_to_the_previous_one(tmp_path, re
   err = capsys.readouterr().err.splitlines()
   assert len(err) == 1 and err[0].startswith(f"warning: checkpoint {ckpts}/7: ")
   lines = []
-  loop.train(tiny_config(total_steps=int(STEPS)), run, log=lines.append)
+  loop.train(tiny_config(total_steps=int(STEPS), eval_every=100), run, log=lines.append)
   warned = [line for line in lines if line.startswith("warning")]
   assert warned == [f"{warned[0].split(';')[0]}; moved to {ckpts}-unreadable/7, resuming from "
                     f"update 6"] and "is damaged" in warned[0]
@@ -349,7 +349,7 @@ def test_nonfinite_updates_in_a_row_stop_the_run_with_its_checkpoint_intact(
   counted, none is checkpointed, and the fifth in a row stops the run with a one-line error
   (exit 1) naming the last checkpoint, update 7, which is left bitwise as it was."""
   run = shutil.copytree(reference_run, str(tmp_path / "run"))
-  before = _restore(run)
+  before = _leaves(run)
   compiled = loop.compiled
 
   def poisoning(cfg):
@@ -357,14 +357,13 @@ def test_nonfinite_updates_in_a_row_stop_the_run_with_its_checkpoint_intact(
     return dataclasses.replace(fns, update=lambda state: fns.update(poisoned(state)))
 
   monkeypatch.setattr(loop, "compiled", poisoning)
-  assert cli(train.main, tiny_flags(total_steps=str(20 * 80), run=run)) == 1
+  assert cli(train.main, tiny_flags(total_steps=str(20 * 80), eval_every="100", run=run)) == 1
   err = capsys.readouterr().err  # the progress bar's lines, then the error's
   assert "Traceback" not in err and err.endswith("\n") and err.splitlines()[-1] == (
       f"error: updates 8-12 of {run} all turned non-finite (NaN or infinite loss, gradient or "
       f"parameters) and were skipped; stopped with the last checkpoint, update 7, intact")
   assert _latest(run) == 7
-  for a, b in zip(jax.tree.leaves(_restore(run)), jax.tree.leaves(before)):
-    np.testing.assert_array_equal(a, b)
+  _assert_same(_leaves(run), before)
   skipped = [r["skipped_updates"] for r in metrics.read(run)
              if r["kind"] == "train" and r["update"] > 7]
   assert skipped == [1.0] * loop.MAX_SKIPPED_UPDATES
