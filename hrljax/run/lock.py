@@ -29,7 +29,7 @@ def hold(run_dir: str) -> Iterator[None]:
 
   Raises:
     UserError: at once, naming the holder's pid, when another process holds it; or when the
-      lock file cannot be written.
+      lock file cannot be written or locked.
   """
   path = os.path.join(run_dir, LOCK_FILE)
   try:
@@ -42,6 +42,8 @@ def hold(run_dir: str) -> Iterator[None]:
     except BlockingIOError:
       raise UserError(f"{run_dir} is in use by {_holder(fd)}; wait for it to end (or stop it) "
                       f"before training there") from None
+    except OSError as e:  # a file system without locks
+      raise UserError(f"cannot lock the run directory {run_dir}: {e.strerror}") from e
     os.ftruncate(fd, 0)
     os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
     yield
