@@ -4,7 +4,7 @@
 #   make render  [BODY=ball] [RUN=dir]
 #   make bench   [BODY=ball] [ARGS=...]
 #   make study NAME=<study> [SEEDS="0 1 2 3 4"] [BUDGET_S=540] [ARENA=short] [JOBS=N] [ARGS=...]
-#   make test
+#   make test        [TEST_JOBS=2]   (make test-fast: the quick tests alone, about 3 min)
 PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
@@ -14,7 +14,7 @@ opt = $(if $($(1)),--$(2) $($(1)))
 TRAIN_FLAGS = $(call opt,BODY,body) $(call opt,AGENT,agent) $(call opt,STEPS,total-steps) \
               $(call opt,SEED,seed) $(call opt,SEEDS,seeds) $(call opt,RUN,run)
 
-.PHONY: setup train transfer render bench test clean-venv
+.PHONY: setup train transfer render bench test test-fast clean-venv
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -43,8 +43,14 @@ study: $(STAMP)
 	$(PY) -m experiments.study $(NAME) $(call opt,SEEDS,seeds) $(call opt,BUDGET_S,budget-s) \
 	  $(call opt,ARENA,arena) $(call opt,JOBS,jobs) $(if $(ARGS),--args="$(ARGS)")
 
+TEST_JOBS ?= 2
+PYTEST = MUJOCO_GL=$${MUJOCO_GL:-egl} $(PY) -m pytest -n $(TEST_JOBS) --dist loadfile
+
 test: $(STAMP)
-	MUJOCO_GL=$${MUJOCO_GL:-egl} $(PY) -m pytest tests
+	$(PYTEST) tests
+
+test-fast: $(STAMP)
+	$(PYTEST) -m "not slow" tests
 
 clean-venv:
 	rm -rf $(VENV)

@@ -7,6 +7,8 @@
 - JAX's persistent compilation cache in `.pytest_cache/jax`, so a function compiled by one test
   (or by a CLI subprocess, which inherits $HRLJAX_JAX_CACHE) loads in seconds when another
   test builds the same program.
+- Tests that compile a training step, a walker's MJX rollout or a renderer are marked `slow`
+  (`SLOW_MODULES`, `SLOW_TESTS`); `make test-fast` runs the others.
 """
 
 import os
@@ -21,3 +23,35 @@ _DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
                     ".pytest_cache", "jax")
 os.environ[cache.ENV_VAR] = _DIR
 cache.enable(_DIR)
+
+SLOW_MODULES = (
+    "tests/run/test_agents.py", "tests/run/test_loop.py", "tests/run/test_transfer.py",
+    "tests/run/test_checkpoint.py", "tests/hrl/test_freeze.py", "tests/hrl/test_population.py",
+    "tests/hrl/test_rollout.py", "tests/hrl/test_learning.py", "tests/envs/test_colliders.py",
+    "tests/envs/test_substeps.py", "tests/experiments/test_paths.py",
+    "tests/experiments/test_substeps_ab.py", "tests/bench/test_brax_peer.py",
+    "tests/test_render.py")
+"""Modules whose tests compile a training step, a walker's MJX rollout or a renderer."""
+
+SLOW_TESTS = (
+    "tests/envs/test_corridor.py::test_reset_and_step_shapes_and_dtypes",
+    "tests/envs/test_corridor.py::test_start_without_forward_observes_as_with_it",
+    "tests/envs/test_corridor.py::test_step_equals_advance_then_reset_done",
+    "tests/envs/test_corridor.py::test_train_and_eval_pools_never_coincide",
+    "tests/envs/test_corridor.py::test_no_nan_over_random_rollout",
+    "tests/envs/test_minimap.py::test_minimap_sweep_over_the_course",
+    "tests/envs/test_rays.py::test_caster_matches_mjx_ray",
+    "tests/envs/test_rays.py::test_rays_match_c_mujoco",
+    "tests/bench/test_cli.py::test_floor_part_end_to_end",
+    "tests/bench/test_population_rows.py::test_populations_of_one_and_two_end_to_end",
+    "tests/experiments/test_study.py::test_a_tiny_study_end_to_end")
+"""Single tests of that kind in otherwise quick modules (parametrized ones by their name)."""
+
+
+def pytest_collection_modifyitems(config, items):
+  """Marks `slow` the tests above: `make test-fast` (`-m "not slow"`) leaves them out."""
+  import pytest
+  for item in items:
+    module, _, name = item.nodeid.partition("::")
+    if module in SLOW_MODULES or f"{module}::{name.split('[')[0]}" in SLOW_TESTS:
+      item.add_marker(pytest.mark.slow)

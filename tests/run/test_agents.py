@@ -1,14 +1,19 @@
-"""The paper's baselines train through the same loop: flat, flat-minimap and hrl-noguide, and a
-flat run finetunes on a damaged body (`make transfer ... AGENT=flat`)."""
+"""The paper's baselines: a flat run trains through the loop, loads and acts, and finetunes on a
+damaged body (`make transfer ... AGENT=flat`); flat-minimap's LL sees the minimap and
+hrl-noguide's LL learns from the task reward (checked on the trainer, which is all the loop hands
+them: the loop's path is the flat run's or the HRL runs' of the other tests)."""
 
 import json
 import os
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from hrljax import transfer
+from hrljax.envs import make_env
+from hrljax.hrl.train import make_train
 from hrljax.policy import load_policy
 from hrljax.run import loop
 from hrljax.run.errors import cli
@@ -17,39 +22,61 @@ from tests.run.conftest import tiny_config
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory):
-  root = tmp_path_factory.mktemp("agents")
-  out = {}
-  for agent in ("flat", "flat-minimap", "hrl-noguide"):
-    out[agent] = str(root / agent)
-    loop.train(tiny_config(agent=agent), out[agent], log=lambda *_: None)
-  return out
+def flat_run(tmp_path_factory) -> str:
+  run_dir = str(tmp_path_factory.mktemp("agents") / "flat")
+  loop.train(tiny_config(agent="flat"), run_dir, log=lambda *_: None)
+  return run_dir
 
 
-@pytest.mark.parametrize("agent", ["flat", "flat-minimap", "hrl-noguide"])
-def test_baseline_trains_and_acts(runs, agent):
-  summary = json.load(open(os.path.join(runs[agent], loop.SUMMARY_FILE)))
+@pytest.fixture(scope="module")
+def first_obs():
+  """The first observation of the tiny config's ball."""
+  cfg = tiny_config()
+  env = make_env(cfg.body, config=cfg.env)
+  return env, jax.jit(env.reset)(jax.random.PRNGKey(0)).obs
+
+
+def test_flat_run_trains_loads_and_acts(flat_run, first_obs):
+  summary = json.load(open(os.path.join(flat_run, loop.SUMMARY_FILE)))
   assert summary["env_steps"] == 160 and summary["complete"]
-  policy = load_policy(runs[agent])
-  assert (policy.hl_params is None) == (agent != "hrl-noguide")
-  assert policy.config.ll_reward == "task"
-  minimap_in = policy.ll_params.normalizer.mean.minimap.shape
-  assert minimap_in == ((24, 64) if agent == "flat-minimap" else (1, 1))
-  from hrljax.envs import make_env
-  env = make_env(policy.config.body, config=policy.config.env)
-  obs = jax.jit(env.reset)(jax.random.PRNGKey(0)).obs
+  policy = load_policy(flat_run)
+  assert policy.hl_params is None and policy.config.ll_reward == "task"
+  assert policy.ll_params.normalizer.mean.minimap.shape == (1, 1)  # no minimap input
+  env, obs = first_obs
   action, _ = policy.act(obs, jax.random.PRNGKey(1), policy.initial_carry())
   assert action.shape == (env.action_size,) and np.all(np.isfinite(np.asarray(action)))
 
 
-def test_flat_run_finetunes_on_the_damaged_ball(runs, tmp_path):
+@pytest.mark.parametrize("agent, minimap, hierarchical, reward", [
+    ("flat", (1, 1), False, "task"),
+    ("flat-minimap", (24, 64), False, "task"),
+    ("hrl-noguide", (1, 1), True, "task"),
+    ("hrl", (1, 1), True, "guide"),
+], ids=["flat", "flat-minimap", "hrl-noguide", "hrl"])
+def test_each_agent_builds_its_levels(first_obs, agent, minimap, hierarchical, reward):
+  env, obs = first_obs
+  cfg = tiny_config(agent=agent)
+  trainer = make_train(cfg)
+  assert cfg.hierarchical == hierarchical and cfg.ll_reward == reward
+  assert trainer.low.with_minimap == (agent == "flat-minimap")
+  x = trainer.low.input(obs, jnp.int32(2) if hierarchical else None)
+  np.testing.assert_array_equal(x.minimap, obs.minimap if agent == "flat-minimap"
+                                else np.zeros((1, 1), np.float32))
+  ll = trainer.low.init(jax.random.PRNGKey(0), x)
+  assert ll.normalizer.mean.minimap.shape == minimap
+  raw, action, logp, value = trainer.low.act(ll, x, jax.random.PRNGKey(1))
+  assert action.shape == (env.action_size,)
+  assert np.all(np.isfinite([*np.asarray(action), float(logp), float(value)]))
+
+
+def test_flat_run_finetunes_on_the_damaged_ball(flat_run, tmp_path):
   run_dir = str(tmp_path / "flat-damaged")
-  argv = ["--src", "ball", "--dst", "damaged-ball", "--agent", "flat", "--ckpt", runs["flat"],
+  argv = ["--src", "ball", "--dst", "damaged-ball", "--agent", "flat", "--ckpt", flat_run,
           "--run", run_dir]
   assert cli(transfer.main, argv) == 0
   info = json.load(open(os.path.join(run_dir, loop.SOURCE_FILE)))
   assert info["ll"] == "finetune" and info["hl"] is None
-  src, dst = load_policy(runs["flat"]), load_policy(run_dir)
+  src, dst = load_policy(flat_run), load_policy(run_dir)
   assert dst.config.body == "damaged-ball" and dst.hl_params is None
   leaves = lambda p: [np.asarray(x) for x in jax.tree.leaves(p)]
   assert [x.shape for x in leaves(src.ll_params)] == [x.shape for x in leaves(dst.ll_params)]
