@@ -1,4 +1,5 @@
-"""Rays: the caster on hand-computed cases and against `mjx.ray`, the casts in `state.obs.rays`
+"""Rays: the caster on hand-computed cases, on rotated geoms against C MuJoCo and against
+`mjx.ray`, the casts in `state.obs.rays`
 against C MuJoCo's `mj_ray`, and the fan's geometry."""
 
 from __future__ import annotations
@@ -151,6 +152,49 @@ def test_caster_refuses_unsupported_seen_geom():
       '<geom name="ball" type="sphere" size="0.1" pos="0 0 1"/></worldbody></mujoco>')
   with pytest.raises(ValueError, match="'ball' of type mjGEOM_SPHERE"):
     rays.make_caster(m, GROUP_0)
+
+
+ROTATED_XML = """
+<mujoco>
+  <worldbody>
+    <geom name="slope" type="plane" size="6 6 0.1" euler="8 -5 0"/>
+    <geom name="box" type="box" pos="3 0.5 1.2" size="0.6 0.9 0.4" euler="20 10 35"/>
+    <geom name="post" type="box" pos="-2 -1.5 0.8" size="0.2 0.3 0.8" euler="0 0 -60"/>
+  </worldbody>
+</mujoco>"""
+"""A floor tilted about x and y, a box rotated about all three axes and a box yawed by -60
+degrees: every geom the corridor's rays meet is axis-aligned, so only these tell a rotation
+(or a transposed frame) from none."""
+
+
+def test_rotated_geoms_read_as_c_mujoco():
+  """From four origins, 150 rays each in seeded random directions tilted downwards:
+  `ray_distance` on the rotated geoms equals `mj_ray` within TOL (a miss read as inf), grazing
+  rays excused (at most 1 %), and each geom is the first hit of at least 10 rays."""
+  m = mujoco.MjModel.from_xml_string(ROTATED_XML)
+  d = mujoco.MjData(m)
+  mujoco.mj_kinematics(m, d)
+  caster = rays.make_caster(m, GROUP_0)
+  assert caster.planes.ids.size == 1 and caster.boxes.ids.size == 2
+  rng = np.random.default_rng(0)
+  origins = np.repeat([[0, 0, 1], [3, -1.5, 2.5], [-1, 1, 0.6], [1, 0.5, 1.5]], 150, axis=0)
+  vecs = rng.normal(size=origins.shape)
+  vecs[:, 2] = -0.5 * np.abs(vecs[:, 2])
+  vecs /= np.linalg.norm(vecs, axis=1, keepdims=True)
+  ours = jax.jit(jax.vmap(lambda p, v: rays.ray_distance(caster, mjx.put_data(m, d, impl="jax"),
+                                                         p, v)))(
+      jnp.asarray(origins, jnp.float32), jnp.asarray(vecs, jnp.float32))
+  group = np.array(GROUP_0, np.uint8)
+  theirs = np.array([c_reading(m, d, p, v, group, np.inf) for p, v in zip(origins, vecs)])
+  ours = np.asarray(ours, np.float64)
+  both_miss = np.isinf(theirs) & np.isinf(ours)
+  off = ~both_miss & ~(np.abs(np.where(both_miss, 0.0, ours - theirs)) <= TOL)
+  excused = [is_grazing(m, d, p, v, group, np.inf) for p, v in zip(origins[off], vecs[off])]
+  assert all(excused) and off.sum() <= 0.01 * len(vecs)
+  first = np.zeros(1, np.int32)
+  hit = [(mujoco.mj_ray(m, d, p, v, group, 1, -1, first), int(first[0]))[1]
+         for p, v in zip(origins, vecs)]
+  assert all(hit.count(g) >= 10 for g in range(m.ngeom))
 
 
 def mjx_readings(env, data: mjx.Data) -> jax.Array:
