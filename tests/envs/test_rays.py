@@ -1,6 +1,5 @@
 """Rays: the caster on hand-computed cases, on rotated geoms against C MuJoCo and against
-`mjx.ray`, the casts in `state.obs.rays`
-against C MuJoCo's `mj_ray`, and the fan's geometry."""
+`mjx.ray`, the casts in `state.obs.rays` against C MuJoCo's `mj_ray`, and the fan's geometry."""
 
 from __future__ import annotations
 
