@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from hrljax.hrl import guiding, targets
+from hrljax.hrl import targets
 
 STEPS_LEFT = 30
 """The rollouts start this many steps before the episodes' time limit: with k = 20 every episode
@@ -94,17 +94,21 @@ def test_episodes_restart_at_block_boundaries(hl_frozen, rollouts):
 
 
 def test_guiding_reward_recomputed_from_positions(hl_frozen, rollouts):
-  """r^L of a valid step = -(1/k) dist(pos after the step - block start, g) for its block."""
+  """r^L of a valid step = (pos after the step - block start) . g / k for its block (projection),
+  computed here in numpy from the rollout's positions and subgoals."""
   cfg = hl_frozen.trainer.cfg
   s, d = rollouts[0].ll, rollouts[0].decision
   # The position after each step is the next step's input position, and after a block's last
   # step the next block's start (block 1's last step is held: left out).
   np.testing.assert_allclose(s.pos[:, :-1], _pos(s.inp.body[:, 1:]), atol=1e-6)
   np.testing.assert_allclose(s.pos[0, -1], d.start_pos[1], atol=1e-6)
-  fn = jax.vmap(jax.vmap(guiding.guiding_reward, in_axes=(0, 0, 0, None, None)),
-                in_axes=(0, None, None, None, None))
-  expected = jax.vmap(fn, in_axes=(0, 0, 0, None, None))(s.pos, d.start_pos, d.subgoal, cfg.k,
-                                                         cfg.guide_metric)
+  # An independent reference for the projection metric: the displacement since the block's
+  # start, projected on the unit vector at subgoal * 45 degrees, over k.
+  assert cfg.guide_metric == "projection"
+  angle = np.radians(45.0 * np.asarray(d.subgoal))  # (n_blocks, B)
+  unit = np.stack([np.cos(angle), np.sin(angle)], axis=-1)[:, None]  # (n_blocks, 1, B, 2)
+  delta = np.asarray(s.pos, np.float64) - np.asarray(d.start_pos, np.float64)[:, None]
+  expected = np.sum(delta * unit, axis=-1) / cfg.k
   np.testing.assert_allclose(np.where(s.valid, s.guide_reward, 0.0),
                              np.where(s.valid, expected, 0.0), rtol=1e-4, atol=1e-6)
   assert np.count_nonzero(s.guide_reward[s.valid]) > 0.9 * np.count_nonzero(s.valid)
