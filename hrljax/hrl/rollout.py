@@ -69,6 +69,7 @@ class LLStep:
     terminated: (B,) the episode terminated on this step.
     truncated: (B,) the episode hit its time limit on this step.
     success: (B,) the walker reached the goal on this step.
+    unstable: (B,) the env's physics went non-finite on this step (the episode terminated).
     valid: (B,) the episode was still running when this step began.
     pos: (B, 2) walker position after the step, metres.
     episode_return: (B,) task return of the episode up to this step.
@@ -83,6 +84,7 @@ class LLStep:
   terminated: jax.Array
   truncated: jax.Array
   success: jax.Array
+  unstable: jax.Array
   valid: jax.Array
   pos: jax.Array
   episode_return: jax.Array
@@ -154,7 +156,8 @@ class Rollout:
                   task_reward=jnp.where(active, stepped.reward, 0.0),
                   guide_reward=jnp.where(active, guide, 0.0),
                   terminated=active & info.terminated, truncated=active & info.truncated,
-                  success=active & info.success, valid=active, pos=stepped.obs.pos,
+                  success=active & info.success, unstable=active & info.unstable,
+                  valid=active, pos=stepped.obs.pos,
                   episode_return=info.episode_return)
     return stepped, step
 
@@ -183,7 +186,8 @@ class Rollout:
     With `stagger`, each env's first episode starts at a random step count in
     [0, time_limit), so that the batch's episodes do not all end (and restart) together; these
     shortened episodes carry a NaN episode return, which keeps them out of the episode
-    statistics (the rewards they earn are unaffected).
+    statistics (the rewards they earn are unaffected). That NaN has the dtype of a stepped
+    env's return (not a weak type), so the first update and the next share one trace.
     """
     k_env, k_hl, k_stagger, rng = jax.random.split(key, 4)
     n = num_envs or self.cfg.num_envs
@@ -191,7 +195,8 @@ class Rollout:
     if stagger:
       offset = jax.random.randint(k_stagger, (n,), 0, self.cfg.env.time_limit)
       states = states.replace(info=states.info.replace(
-          step=offset.astype(jnp.int32), episode_return=jnp.full((n,), jnp.nan)))
+          step=offset.astype(jnp.int32),
+          episode_return=jnp.full((n,), jnp.nan, states.info.episode_return.dtype)))
     return Carry(env=states, decision=self.decide(hl, states, k_hl, deterministic), rng=rng)
 
   def run(self, hl: LevelParams | None, ll: LevelParams, carry: Carry, n_blocks: int,
