@@ -26,7 +26,8 @@ cache.enable(_DIR)
 
 SLOW_MODULES = (
     "tests/run/test_agents.py", "tests/run/test_loop.py", "tests/run/test_transfer.py",
-    "tests/run/test_checkpoint.py", "tests/hrl/test_freeze.py", "tests/hrl/test_population.py",
+    "tests/run/test_checkpoint.py", "tests/run/test_faults.py", "tests/hrl/test_freeze.py",
+    "tests/hrl/test_population.py", "tests/hrl/test_nonfinite.py",
     "tests/hrl/test_rollout.py", "tests/hrl/test_learning.py", "tests/envs/test_colliders.py",
     "tests/envs/test_substeps.py", "tests/experiments/test_paths.py",
     "tests/experiments/test_substeps_ab.py", "tests/bench/test_brax_peer.py",
