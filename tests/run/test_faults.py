@@ -377,3 +377,14 @@ def test_a_lock_or_config_left_half_written_does_not_block_a_new_run(tmp_path, n
   run.mkdir()
   (run / (name + ".tmp" if name == "config.json" else name)).write_text("")
   assert loop.check_run_dir(str(run), tiny_config()) is False
+
+
+def test_a_second_signal_interrupts_at_once():
+  """The first SIGTERM or SIGINT is noted for the update boundary; a second one (an impatient
+  Ctrl-C) interrupts at once, as KeyboardInterrupt (exit status 130 through `cli`)."""
+  with loop._StopOnSignals() as stop:
+    os.kill(os.getpid(), signal.SIGTERM)
+    assert stop.by == "SIGTERM"
+    with pytest.raises(KeyboardInterrupt):
+      os.kill(os.getpid(), signal.SIGINT)
+  assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
