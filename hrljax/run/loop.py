@@ -112,6 +112,14 @@ def check_run_dir(run_dir: str, cfg: TrainConfig) -> bool:
   return True
 
 
+def _make_dir(run_dir: str) -> None:
+  """Creates `run_dir` (and its parents) unless it exists; UserError when it cannot."""
+  try:
+    os.makedirs(run_dir, exist_ok=True)
+  except OSError as e:
+    raise UserError(f"cannot create the run directory {run_dir}: {e.strerror or e}") from e
+
+
 def prepare_run_dir(run_dir: str, cfg: TrainConfig, source: Source | None = None) -> bool:
   """Creates a new run directory or checks an existing one against `cfg` (`check_run_dir`),
   then writes the config (and, for a new run, the source).
@@ -123,10 +131,7 @@ def prepare_run_dir(run_dir: str, cfg: TrainConfig, source: Source | None = None
     UserError: as `check_run_dir`, or when the directory cannot be created.
   """
   resumed = check_run_dir(run_dir, cfg)
-  try:
-    os.makedirs(run_dir, exist_ok=True)
-  except OSError as e:
-    raise UserError(f"cannot create the run directory {run_dir}: {e.strerror or e}") from e
+  _make_dir(run_dir)
   configio.save(cfg, os.path.join(run_dir, CONFIG_FILE))
   if source is not None and not resumed:
     configio.save(source, os.path.join(run_dir, SOURCE_FILE))
@@ -379,10 +384,7 @@ def train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None = None,
   if time_budget_s is not None and not time_budget_s >= 0:
     raise UserError(f"--time-budget-s must be >= 0, got {time_budget_s}")
   check_run_dir(run_dir, cfg)
-  try:
-    os.makedirs(run_dir, exist_ok=True)
-  except OSError as e:
-    raise UserError(f"cannot create the run directory {run_dir}: {e.strerror or e}") from e
+  _make_dir(run_dir)
   with lock.hold(run_dir), _StopOnSignals() as stop:
     return _train(cfg, run_dir, hl, ll, source, time_budget_s, log, stop, t_start)
 
