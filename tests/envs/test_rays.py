@@ -187,7 +187,8 @@ def test_rotated_geoms_read_as_c_mujoco():
   theirs = np.array([c_reading(m, d, p, v, group, np.inf) for p, v in zip(origins, vecs)])
   ours = np.asarray(ours, np.float64)
   both_miss = np.isinf(theirs) & np.isinf(ours)
-  off = ~both_miss & ~(np.abs(np.where(both_miss, 0.0, ours - theirs)) <= TOL)
+  gap = np.abs(np.where(both_miss, 0.0, ours) - np.where(both_miss, 0.0, theirs))
+  off = ~(gap <= TOL)  # a miss against a hit is inf (off), never nan
   excused = [is_grazing(m, d, p, v, group, np.inf) for p, v in zip(origins[off], vecs[off])]
   assert all(excused) and off.sum() <= 0.01 * len(vecs)
   first = np.zeros(1, np.int32)
