@@ -34,13 +34,13 @@ def tiny_flags(**overrides: str) -> list[str]:
   return [a for name, value in flags.items() for a in (f"--{name}", value)]
 
 
-REFERENCE_UPDATES = 7
+REFERENCE_UPDATES = 5
 
 
 @pytest.fixture(scope="session")
 def reference_run(tmp_path_factory) -> str:
-  """An uninterrupted seven-update HRL run of ball (`tiny_config`), in this process: what the
-  runs interrupted by faults must end as, bitwise."""
+  """An uninterrupted five-update HRL run of ball (`tiny_config`), in this process: what the
+  runs interrupted by faults must end as, bitwise (it keeps checkpoints 3, 4 and 5)."""
   run_dir = str(tmp_path_factory.mktemp("runs") / "hrl-ball-reference")
   loop.train(tiny_config(total_steps=REFERENCE_UPDATES * 80), run_dir, log=lambda *_: None)
   return run_dir

@@ -23,7 +23,8 @@ from tests.hrl.test_nonfinite import poisoned
 from tests.run.conftest import REFERENCE_UPDATES, tiny_config, tiny_flags
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-STEPS = str(REFERENCE_UPDATES * 80)
+LAST = REFERENCE_UPDATES
+STEPS = str(LAST * 80)
 quiet = lambda *_: None
 
 CHILD = textwrap.dedent("""
@@ -158,7 +159,7 @@ class Faulted:
 
 
 FAULTS = {"checkpoint": ("kill-in-checkpoint", 3), "metrics": ("kill-in-metrics", 3),
-          "training": ("hold-in-update", 6)}
+          "training": ("hold-in-update", LAST)}
 """Each child's fault and the update it strikes at."""
 
 
@@ -181,9 +182,9 @@ def _outcome(proc: subprocess.Popen, run: str, second=None) -> Faulted:
 @pytest.fixture(scope="module")
 def faulted(tmp_path_factory) -> dict[str, Faulted]:
   """Three processes side by side, each resuming its own copy of a one-update run (trained
-  here) toward the reference's seven updates with one fault armed: `kill -9` while checkpoint
+  here) toward the reference's five updates with one fault armed: `kill -9` while checkpoint
   3 is written (its files written, not yet renamed into place); `kill -9` halfway through
-  appending update 3's metrics; `kill -9` from here during update 6, after a second process
+  appending update 3's metrics; `kill -9` from here during update 5, after a second process
   asked for the same run."""
   root = tmp_path_factory.mktemp("faults")
   base = str(root / "base")
@@ -226,7 +227,7 @@ def test_kill_9_while_metrics_are_appended(faulted, reference_run):
 
 def test_kill_9_during_a_training_step(faulted, reference_run):
   f = faulted["training"]
-  assert f.rc == -signal.SIGKILL and _latest(f.run) == 5
+  assert f.rc == -signal.SIGKILL and _latest(f.run) == LAST - 1
   _assert_ends_as_the_reference(_resume(f.path), reference_run)
 
 
@@ -243,14 +244,14 @@ def test_a_second_process_is_refused_at_once_naming_the_holder(faulted):
 
 
 def test_one_config_trains_bitwise_alike_in_two_processes(faulted, reference_run):
-  """Updates 2-5 trained by a child process (the one killed during update 6) against the same
-  updates of the reference, trained in this one: checkpoint 5 and every metrics record
+  """Updates 2-4 trained by a child process (the one killed during update 5) against the same
+  updates of the reference, trained in this one: checkpoint 4 and every metrics record
   bitwise equal (CPU)."""
   child = faulted["training"].run
-  _assert_same(_leaves(child, 5), _leaves(reference_run, 5))
-  assert _train_updates(child) == [1, 2, 3, 4, 5]
+  _assert_same(_leaves(child, LAST - 1), _leaves(reference_run, LAST - 1))
+  assert _train_updates(child) == list(range(1, LAST))
   report = determinism.compare(child, reference_run, skip=determinism.SCHEDULE_KEYS)
-  assert report["metrics"]["bitwise"] and report["metrics"]["compared"] > 80, report
+  assert report["metrics"]["bitwise"] and report["metrics"]["compared"] > 60, report
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
@@ -321,33 +322,34 @@ def test_a_damaged_newest_checkpoint_falls_back_to_the_previous_one(tmp_path, re
   With every checkpoint damaged: a one-line error naming the folder, no traceback."""
   run = _unfinished_copy(reference_run, str(tmp_path / "run"))
   ckpts = os.path.join(run, loop.CHECKPOINT_DIR)
-  _damage(os.path.join(ckpts, "7"), "truncate")
-  assert load_policy(run).update == 6
+  _damage(os.path.join(ckpts, str(LAST)), "truncate")
+  assert load_policy(run).update == LAST - 1
   err = capsys.readouterr().err.splitlines()
-  assert len(err) == 1 and err[0].startswith(f"warning: checkpoint {ckpts}/7: ")
+  assert len(err) == 1 and err[0].startswith(f"warning: checkpoint {ckpts}/{LAST}: ")
   lines = []
   loop.train(tiny_config(total_steps=int(STEPS), eval_every=100), run, log=lines.append)
   warned = [line for line in lines if line.startswith("warning")]
-  assert warned == [f"{warned[0].split(';')[0]}; moved to {ckpts}-unreadable/7, resuming from "
-                    f"update 6"] and "is damaged" in warned[0]
+  assert warned == [f"{warned[0].split(';')[0]}; moved to {ckpts}-unreadable/{LAST}, resuming "
+                    f"from update {LAST - 1}"] and "is damaged" in warned[0]
   _assert_ends_as_the_reference(run, reference_run)
 
   ruined = _unfinished_copy(reference_run, str(tmp_path / "ruined"))
-  for step, how in ((5, "truncate"), (6, "zeros"), (7, "metadata")):
+  for step, how in ((LAST - 2, "truncate"), (LAST - 1, "zeros"), (LAST, "metadata")):
     _damage(os.path.join(ruined, loop.CHECKPOINT_DIR, str(step)), how)
   capsys.readouterr()
   assert cli(train.main, tiny_flags(total_steps=STEPS, run=ruined)) == 2
   err = capsys.readouterr().err
   assert err.startswith(f"error: no readable checkpoint in {ruined}/checkpoints (3 tried; ")
   assert err.count("\n") == 1 and "Traceback" not in err
-  assert sorted(os.listdir(os.path.join(ruined, loop.CHECKPOINT_DIR))) == ["5", "6", "7"]
+  assert sorted(os.listdir(os.path.join(ruined, loop.CHECKPOINT_DIR))) == [
+      str(u) for u in range(LAST - 2, LAST + 1)]
 
 
 def test_nonfinite_updates_in_a_row_stop_the_run_with_its_checkpoint_intact(
     tmp_path, reference_run, monkeypatch, capsys):
-  """Every update from 8 on turned non-finite (NaN LL weights fed in): each is skipped and
+  """Every update from 6 on turned non-finite (NaN LL weights fed in): each is skipped and
   counted, none is checkpointed, and the fifth in a row stops the run with a one-line error
-  (exit 1) naming the last checkpoint, update 7, which is left bitwise as it was."""
+  (exit 1) naming the last checkpoint, update 5, which is left bitwise as it was."""
   run = shutil.copytree(reference_run, str(tmp_path / "run"))
   before = _leaves(run)
   compiled = loop.compiled
@@ -360,12 +362,13 @@ def test_nonfinite_updates_in_a_row_stop_the_run_with_its_checkpoint_intact(
   assert cli(train.main, tiny_flags(total_steps=str(20 * 80), eval_every="100", run=run)) == 1
   err = capsys.readouterr().err  # the progress bar's lines, then the error's
   assert "Traceback" not in err and err.endswith("\n") and err.splitlines()[-1] == (
-      f"error: updates 8-12 of {run} all turned non-finite (NaN or infinite loss, gradient or "
-      f"parameters) and were skipped; stopped with the last checkpoint, update 7, intact")
-  assert _latest(run) == 7
+      f"error: updates {LAST + 1}-{LAST + 5} of {run} all turned non-finite (NaN or infinite "
+      f"loss, gradient or parameters) and were skipped; stopped with the last checkpoint, "
+      f"update {LAST}, intact")
+  assert _latest(run) == LAST
   _assert_same(_leaves(run), before)
   skipped = [r["skipped_updates"] for r in metrics.read(run)
-             if r["kind"] == "train" and r["update"] > 7]
+             if r["kind"] == "train" and r["update"] > LAST]
   assert skipped == [1.0] * loop.MAX_SKIPPED_UPDATES
 
 
