@@ -171,11 +171,7 @@ def restore(directory: str, like: Checkpoint, update: int | None = None) -> Chec
     ValueError: when the checkpoint holds another number of members than `like`.
   """
   with _manager(directory) as m:
-    step = m.latest_step() if update is None else update
-    if step is None:
-      raise FileNotFoundError(f"no checkpoint in {directory}")
-    folder = os.path.join(directory, str(step))
-    _check_digest(folder)
+    step, folder = _checked_step(m, directory, update)
     try:
       saved_rng = tuple(m.item_metadata(step)["rng"].shape)
     except Exception as e:  # orbax's errors for a damaged folder are of many types
@@ -203,6 +199,22 @@ def restore(directory: str, like: Checkpoint, update: int | None = None) -> Chec
   return restored
 
 
+def _checked_step(m, directory: str, update: int | None) -> tuple[int, str]:
+  """Checkpoint `update` of manager `m` (default: the newest) and its folder, whose files were
+  checked against its digest.
+
+  Raises:
+    FileNotFoundError: when `directory` holds no checkpoint.
+    Unreadable: when the folder's files differ from its digest.
+  """
+  step = m.latest_step() if update is None else update
+  if step is None:
+    raise FileNotFoundError(f"no checkpoint in {directory}")
+  folder = os.path.join(directory, str(step))
+  _check_digest(folder)
+  return step, folder
+
+
 def _one_member(like: Checkpoint) -> Checkpoint:
   """`like` without its member axis (the layout of a pre-population checkpoint)."""
   drop = lambda x: jax.ShapeDtypeStruct(x.shape[1:], x.dtype)
@@ -220,11 +232,7 @@ def leaves(directory: str, update: int | None = None) -> dict[str, np.ndarray]:
     Unreadable: as `restore`.
   """
   with _manager(directory) as m:
-    step = m.latest_step() if update is None else update
-    if step is None:
-      raise FileNotFoundError(f"no checkpoint in {directory}")
-    folder = os.path.join(directory, str(step))
-    _check_digest(folder)
+    step, folder = _checked_step(m, directory, update)
     try:
       tree = m.restore(step, args=ocp.args.StandardRestore())
     except Exception as e:  # as in `restore`

@@ -100,6 +100,21 @@ def load(cls: type, path: str) -> Any:
     return from_dict(cls, json.load(f))
 
 
+
+def load_valid(cls: type, path: str) -> Any:
+  """`load`, then the config's own `validate()`.
+
+  Raises:
+    ValueError: 'cannot read <path>: <why>' when it cannot be read, is not JSON, or a field
+      is refused by `from_dict` or `validate`.
+  """
+  try:
+    cfg = load(cls, path)
+    cfg.validate()
+  except (OSError, ValueError, TypeError) as e:
+    raise ValueError(f"cannot read {path}: {e}") from e
+  return cfg
+
 def differences(a: Any, b: Any, ignore: tuple[str, ...] = ()) -> list[str]:
   """Dotted names of the fields whose values differ between two configs of one class,
   e.g. ['env.arena.n_walls', 'seed']; `ignore` names top-level fields to skip."""

@@ -75,11 +75,9 @@ def load_config(run_dir: str) -> TrainConfig:
   if not os.path.isfile(path):
     raise UserError(f"{run_dir} is not a run directory (no {CONFIG_FILE})")
   try:
-    cfg = configio.load(TrainConfig, path)
-    cfg.validate()
-  except (OSError, ValueError, TypeError) as e:
-    raise UserError(f"cannot read {path}: {e}") from e
-  return cfg
+    return configio.load_valid(TrainConfig, path)
+  except ValueError as e:
+    raise UserError(str(e)) from e
 
 
 def _entries(run_dir: str) -> list[str]:

@@ -67,10 +67,5 @@ def read(run_dir: str) -> Source | None:
   path = os.path.join(run_dir, SOURCE_FILE)
   if not os.path.exists(path):
     return None
-  try:
-    src = configio.load(Source, path)
-    src.validate()
-  except (OSError, ValueError, TypeError) as e:
-    raise ValueError(f"cannot read {path}: {e}") from e
-  return src
+  return configio.load_valid(Source, path)
 
