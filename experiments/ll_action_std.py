@@ -17,13 +17,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from hrljax.hrl.config import N_SUBGOALS
-from hrljax.hrl.train import make_train
+from hrljax.hrl.trainer import make_train
 from hrljax.policy import load_policy
 
 
 def action_std(trainer, ll, obs) -> np.ndarray:
   """(8, action_size) mean pre-tanh std over the batch `obs`, one row per subgoal."""
-  low = trainer.rollout.low
+  low = trainer.actor.low
   net = low._net(low.dist.param_size)
   rows = []
   for g in range(N_SUBGOALS):
@@ -41,7 +41,7 @@ def main(argv: list[str]) -> int:
   policy = load_policy(args.run_dir)
   trainer = make_train(policy.config)
   keys = jax.random.split(jax.random.PRNGKey(0), args.envs)
-  obs = jax.jit(jax.vmap(trainer.rollout.env.reset))(keys).obs
+  obs = jax.jit(jax.vmap(trainer.env.reset))(keys).obs
   trained = action_std(trainer, policy.ll_params, obs)
   fresh = action_std(trainer, trainer.init_params(jax.random.PRNGKey(0))[1], obs)
   np.set_printoptions(precision=3, suppress=True)

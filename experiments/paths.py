@@ -120,9 +120,10 @@ def player(cfg: TrainConfig, action_size: int) -> Player:
 
     def one_step(carry, t):
       state, pcarry, alive, end_pos = carry
-      action, pnext = act(state.obs, jax.vmap(lambda k: jax.random.fold_in(k, t))(keys), pcarry)
+      step_keys = jax.vmap(lambda key: jax.random.fold_in(key, t))(keys)
+      action, pnext = act(state.obs, step_keys, pcarry)
       nxt = jax.vmap(env.advance)(state, action)  # no auto-reset: steps past the end are masked
-      step = Step(pos=state.obs.pos, subgoal=pnext.subgoal, new_block=pcarry.step_in_block == 0,
+      step = Step(pos=state.obs.pos, subgoal=pnext.subgoal, new_block=pcarry.starts_block,
                   alive=alive, reward=nxt.reward, success=alive & nxt.info.success)
       end_pos = jnp.where(alive[:, None], nxt.obs.pos, end_pos)
       return (nxt, pnext, alive & ~nxt.done, end_pos), step
@@ -135,7 +136,7 @@ def player(cfg: TrainConfig, action_size: int) -> Player:
     return Trace(steps=steps, layout=start.info.layout, end_pos=end_pos)
 
   # Only the layout draw of reset survives compilation: the rest of the reset is dead code.
-  layouts = jax.vmap(lambda k: env.reset(k).info.layout)
+  layouts = jax.vmap(lambda key: env.reset(key).info.layout)
   return Player(env=env, run=jax.jit(run), layouts=jax.jit(layouts))
 
 

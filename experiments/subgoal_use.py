@@ -21,74 +21,34 @@ import json
 import sys
 
 import jax
-import jax.numpy as jnp
 import numpy as np
-from flax import struct
 
-from hrljax.envs import make_env
-from hrljax.envs.corridor import State
+from experiments.paths import Step, player
 from hrljax.hrl.config import N_SUBGOALS
 from hrljax.hrl.guiding import SUBGOAL_DIRECTIONS
 from hrljax.policy import Policy, load_policy
 
 
-@struct.dataclass
-class Trace:
-  """One env step of a played episode.
-
-  Attributes:
-    pos: (2,) torso xy before the step.
-    subgoal: () int32 the subgoal the step acted under.
-    new_block: () bool, the HL chose that subgoal at this step.
-    alive: () bool, the step belongs to the first episode.
-    success: () bool, the step ended that episode at the goal.
-  """
-
-  pos: jax.Array
-  subgoal: jax.Array
-  new_block: jax.Array
-  alive: jax.Array
-  success: jax.Array
-
-
-def play_first_episodes(policy: Policy, envs: int, seed: int = 0) -> Trace:
-  """(time_limit, envs) traces of the first episode of `envs` held-out layouts."""
-  cfg = policy.config
-  env = make_env(cfg.body, layouts="eval", config=cfg.env)
+def play_first_episodes(policy: Policy, envs: int, seed: int = 0) -> Step:
+  """(time_limit, envs) steps of the first episode of `envs` held-out layouts, played as
+  `experiments.paths` plays them (`Policy.act`, greedy)."""
   keys = jax.random.split(jax.random.PRNGKey(seed), envs)
-
-  def one_step(carry, t):
-    state, pcarry, alive = carry
-    new_block = pcarry.step_in_block == 0
-    step_keys = jax.vmap(lambda k: jax.random.fold_in(k, t))(keys)
-    action, pnext = jax.vmap(policy.act)(state.obs, step_keys, pcarry)
-    nxt = jax.vmap(env.step)(state, action)
-    trace = Trace(pos=state.obs.pos, subgoal=pnext.subgoal, new_block=new_block, alive=alive,
-                  success=alive & nxt.info.success)
-    return (nxt, pnext, alive & ~nxt.done), trace
-
-  @jax.jit
-  def run():
-    state: State = jax.vmap(env.reset)(keys)
-    pcarry = jax.vmap(lambda _: policy.initial_carry())(keys)
-    alive = jnp.ones(envs, bool)
-    _, traces = jax.lax.scan(one_step, (state, pcarry, alive), jnp.arange(cfg.env.time_limit))
-    return traces
-
-  return jax.tree.map(np.asarray, run())
+  trace = player(policy.config, policy.action_size).run(policy.hl_params, policy.ll_params, keys)
+  return jax.tree.map(np.asarray, trace.steps)
 
 
-def blocks(trace: Trace, stall_m: float = 0.1) -> list[dict]:
-  """The k-step blocks of the played episodes: subgoal, start, displacement along the subgoal
-  and in x, and whether the walker stalled in it."""
+def blocks(trace: Step, stall_m: float = 0.1) -> list[dict]:
+  """The k-step blocks of the played episodes (`Step` stacked time-major, (T, E, ...)):
+  subgoal, start, displacement along the subgoal and in x, and whether the walker stalled in
+  it."""
   out = []
   envs = trace.subgoal.shape[1]
   for e in range(envs):
     alive = trace.alive[:, e]
     end = int(alive.sum())
     starts = [t for t in range(end) if trace.new_block[t, e]]
-    # The state after an episode's last step is the next episode's start (auto-reset), so the
-    # last block ends at the position before its last step.
+    # A step's position is the one before it, so the last block ends at the position before
+    # the episode's last step.
     for t0, t1 in zip(starts, starts[1:] + [end - 1]):
       p0, p1 = trace.pos[t0, e], trace.pos[t1, e]
       g = int(trace.subgoal[t0, e])
@@ -100,7 +60,7 @@ def blocks(trace: Trace, stall_m: float = 0.1) -> list[dict]:
   return out
 
 
-def summarize(run_dir: str, trace: Trace, rows: list[dict]) -> dict:
+def summarize(run_dir: str, trace: Step, rows: list[dict]) -> dict:
   """The run's shares, means and stalls over `rows` (see the module docstring)."""
   subgoals = np.array([r["subgoal"] for r in rows])
   stalled = np.array([r["stalled"] for r in rows])

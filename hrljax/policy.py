@@ -6,40 +6,27 @@ population) that acts in one env, outside training.
     state, carry = env.reset(key), policy.initial_carry()
     action, carry = policy.act(state.obs, key, carry)
 
-The carry holds the HL's current subgoal and the step within its block: the HL picks a new
-subgoal whenever the step is 0, every `k` steps. Normalisers are applied inside `act`.
+The carry (`hrljax.hrl.acting.BlockClock`) holds the HL's current subgoal and the step within
+its block: the HL picks a new subgoal whenever the step is 0, every `k` steps. Normalisers are
+applied inside `act`, which is `Actor.act`, the training rollout's single-env step.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import sys
 
 import jax
-import jax.numpy as jnp
-from flax import struct
 
 from hrljax.envs.corridor import Obs
-from hrljax.hrl import networks
-from hrljax.hrl.agent import HighLevel, LevelParams, LowLevel
+from hrljax.hrl.acting import BlockClock, make_actor
+from hrljax.hrl.agent import LevelParams
 from hrljax.hrl.config import TrainConfig
-from hrljax.hrl.train import make_train
+from hrljax.hrl.trainer import make_train
 from hrljax.run import checkpoint
 from hrljax.run.errors import UserError
 from hrljax.run.loop import CHECKPOINT_DIR, load_config
-
-
-@struct.dataclass
-class PolicyCarry:
-  """What a policy carries between the steps of one env.
-
-  Attributes:
-    subgoal: () int32 the HL's current subgoal (0 and unused for flat agents).
-    step_in_block: () int32 steps taken under it; a new subgoal is chosen when it is 0.
-  """
-
-  subgoal: jax.Array
-  step_in_block: jax.Array
 
 
 @dataclasses.dataclass(frozen=True)
@@ -69,32 +56,21 @@ class Policy:
     """The member's training seed."""
     return self.config.member_seeds[self.member]
 
-  def initial_carry(self) -> PolicyCarry:
+  def initial_carry(self) -> BlockClock:
     """The carry at an episode's start (a subgoal is chosen at the first step)."""
-    return PolicyCarry(subgoal=jnp.zeros((), jnp.int32), step_in_block=jnp.zeros((), jnp.int32))
+    return BlockClock.start()
 
-  def act(self, obs: Obs, key: jax.Array, carry: PolicyCarry) -> tuple[jax.Array, PolicyCarry]:
+  def act(self, obs: Obs, key: jax.Array, carry: BlockClock) -> tuple[jax.Array, BlockClock]:
     """One env's action (action_size,) in [-1, 1] for observation `obs`, and the next carry."""
-    return _act_jit(self.config, self.action_size, self.deterministic, self.hl_params,
-                    self.ll_params, obs, key, carry)
+    return _act(self.config, self.action_size, self.deterministic, self.hl_params,
+                self.ll_params, obs, key, carry)
 
 
-def _act_impl(cfg: TrainConfig, action_size: int, deterministic: bool,
-              hl: LevelParams | None, ll: LevelParams, obs: Obs, key: jax.Array,
-              carry: PolicyCarry) -> tuple[jax.Array, PolicyCarry]:
-  high, low = HighLevel(cfg), LowLevel(cfg, action_size)
-  k_hl, k_ll = jax.random.split(key)
-  subgoal = carry.subgoal
-  if hl is not None:
-    chosen, _, _ = high.act(hl, networks.hl_input(obs), k_hl, deterministic)
-    subgoal = jnp.where(carry.step_in_block == 0, chosen, carry.subgoal)
-  inp = low.input(obs, subgoal if cfg.hierarchical else None)
-  _, action, _, _ = low.act(ll, inp, k_ll, deterministic)
-  step = (carry.step_in_block + 1) % cfg.k
-  return action, PolicyCarry(subgoal=subgoal.astype(jnp.int32), step_in_block=step)
-
-
-_act_jit = jax.jit(_act_impl, static_argnums=(0, 1, 2))
+@functools.partial(jax.jit, static_argnums=(0, 1, 2))
+def _act(cfg: TrainConfig, action_size: int, deterministic: bool, hl: LevelParams | None,
+         ll: LevelParams, obs: Obs, key: jax.Array,
+         clock: BlockClock) -> tuple[jax.Array, BlockClock]:
+  return make_actor(cfg, action_size).act(hl, ll, obs, clock, key, deterministic)
 
 
 def load_population(run_dir: str) -> tuple[TrainConfig, checkpoint.Checkpoint, int]:

@@ -117,7 +117,7 @@ class RenderConfig:
         raise ValueError(str(e)) from e
 
 
-class Policy(Protocol):
+class Controller(Protocol):
   """What rendering needs of an agent: `hrljax.load_policy`'s result or `RandomPolicy`."""
 
   def initial_carry(self) -> Any:
@@ -330,17 +330,17 @@ def save_png(path: str, image: np.ndarray, state: State, segments: np.ndarray,
   fig.savefig(path)
 
 
-def play(sim: Sim, policy: Policy, key: jax.Array, steps: int,
+def play(sim: Sim, policy: Controller, key: jax.Array, steps: int,
          hierarchical: bool) -> Iterator[tuple[State, int | None]]:
   """The first `steps` states of a rollout of `policy` from `sim.start` (past an episode's end
   the auto-reset goes on and the policy starts afresh), each with the subgoal index the HL
   holds when acting in it (None unless `hierarchical`)."""
-  k_start, k_act = jax.random.split(key)
-  state = sim.start(k_start)
+  key_start, key_act = jax.random.split(key)
+  state = sim.start(key_start)
   for t in range(steps):
     if bool(state.done):  # the state starts an episode
       carry = policy.initial_carry()
-    action, carry = policy.act(state.obs, jax.random.fold_in(k_act, t), carry)
+    action, carry = policy.act(state.obs, jax.random.fold_in(key_act, t), carry)
     yield state, int(carry.subgoal) if hierarchical else None
     state = sim.step(state, action)
 
@@ -401,7 +401,7 @@ class Setup:
 
   cfg: RenderConfig
   sim: Sim
-  policy: Policy
+  policy: Controller
   hierarchical: bool
   agent: str
 

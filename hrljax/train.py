@@ -92,7 +92,6 @@ def main(argv: list[str]) -> int:
   cache.enable()
   args = parse(argv, machine_defaults(preparse_arena(argv)))
   cfg = args.config
-  cfg.validate()
   summary = loop.train(cfg, args.run or loop.default_run_dir(cfg),
                        time_budget_s=args.time_budget_s)
   return 0 if summary else 1

@@ -150,7 +150,7 @@ def plan(argv: list[str]):
                                  known.hl == "frozen", freeze_ll=False)
   args = parse(rest, defaults, prog="hrljax.transfer")
   dst = args.config
-  dst.validate()
+  dst.validate()  # before the checks below read its fields
   bad = incompatible(src, dst)
   if bad:
     raise UserError(f"the source run {src_dir} and the transfer differ in {', '.join(bad)}; "
@@ -191,8 +191,8 @@ def main(argv: list[str]) -> int:
   hl = source_params(saved.hl.params, src_member, size) if saved.hl is not None else None
   ll = None
   if ll_mode == "finetune":
-    from hrljax.hrl.train import make_train
-    fresh_ll = jax.eval_shape(lambda k: make_train(dst).init_params(k)[1], jax.random.PRNGKey(0))
+    trainer = loop.compiled(dst).trainer  # the one `loop.train` trains with
+    fresh_ll = jax.eval_shape(lambda key: trainer.init_params(key)[1], jax.random.PRNGKey(0))
     sizes = lambda tree: [x.shape for x in jax.tree.leaves(tree)]
     if sizes(fresh_ll) != sizes(population.member(saved.ll.params, 0)):
       raise UserError(f"LL=finetune needs equal LL observation and action sizes; {src.body} and "

@@ -32,10 +32,10 @@ from hrljax.bench.rollouts import (Physics, env_step_rollout, first_carry, floor
                                    walls_physics_rollout)
 from hrljax.bench.timing import measure
 from hrljax.envs import CorridorEnv, make_config, make_env
-from hrljax.hrl.agent import LowLevel
+from hrljax.hrl.acting import make_actor
 from hrljax.hrl.config import TrainConfig
 from hrljax.hrl.population import Population
-from hrljax.hrl.train import make_train
+from hrljax.hrl.trainer import make_train
 from hrljax.run.errors import UserError, check_writable_dir, parse_flags
 from hrljax.run.loop import member_keys
 
@@ -195,12 +195,12 @@ def search_population(run: Callable[[int], PopulationRow], fitted: int, limit: i
 
 def ll_size_note(cfg: TrainConfig, env: CorridorEnv) -> str:
   """'policy N params, value M' of our LL's networks (shapes only, nothing is computed)."""
-  low = LowLevel(cfg, env.action_size)
+  actor = make_actor(cfg, env.action_size)
   key = jax.random.PRNGKey(0)
   try:
     obs = jax.eval_shape(env.reset, key).obs
-    inp = jax.eval_shape(lambda o: low.input(o, jnp.zeros((), jnp.int32)), obs)
-    nets = jax.eval_shape(low.init, key, inp).nets
+    inp = jax.eval_shape(lambda o: actor.ll_input(o, jnp.zeros((), jnp.int32)), obs)
+    nets = jax.eval_shape(actor.low.init, key, inp).nets
   except (AttributeError, TypeError) as e:  # the agent's API moved: the figure is only a note
     return f"parameter counts unavailable ({type(e).__name__}: {e})"
   return f"policy {n_params(nets.policy):,} params, value {n_params(nets.value):,}"

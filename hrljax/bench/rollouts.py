@@ -16,7 +16,7 @@ from hrljax.envs.corridor import CorridorEnv
 
 
 @struct.dataclass
-class Rollout:
+class RandomRollout:
   """The carry of a random-action rollout.
 
   Attributes:
@@ -42,14 +42,14 @@ class Physics:
 
 
 def random_rollout(step: Callable[[Any, jax.Array], Any], num_envs: int, action_size: int,
-                   n_steps: int, carry: Rollout) -> tuple[Rollout, tuple]:
+                   n_steps: int, carry: RandomRollout) -> tuple[RandomRollout, tuple]:
   """`n_steps` calls of the batched `step(state, action)` with actions uniform in [-1, 1]."""
 
-  def body(c: Rollout, _) -> tuple[Rollout, None]:
+  def body(c: RandomRollout, _) -> tuple[RandomRollout, None]:
     with jax.named_scope("random_actions"):
-      key, k = jax.random.split(c.key)
-      action = jax.random.uniform(k, (num_envs, action_size), minval=-1.0, maxval=1.0)
-    return Rollout(state=step(c.state, action), key=key), None
+      key, key_action = jax.random.split(c.key)
+      action = jax.random.uniform(key_action, (num_envs, action_size), minval=-1.0, maxval=1.0)
+    return RandomRollout(state=step(c.state, action), key=key), None
 
   carry, _ = jax.lax.scan(body, carry, length=n_steps)
   return carry, ()
@@ -77,6 +77,6 @@ def floor_rollout(floor: FloorEnv, num_envs: int, n_steps: int) -> Callable:
                            num_envs, floor.action_size, n_steps)
 
 
-def first_carry(state: Any, seed: int) -> Rollout:
+def first_carry(state: Any, seed: int) -> RandomRollout:
   """The rollout carry of a batched `state`, with an action key from `seed`."""
-  return Rollout(state=state, key=jax.random.fold_in(jax.random.PRNGKey(seed), 1))
+  return RandomRollout(state=state, key=jax.random.fold_in(jax.random.PRNGKey(seed), 1))

@@ -43,13 +43,16 @@ def make_env(body: str, layouts: str = "train", config: EnvConfig | None = None,
     **overrides: `arena` ('full', 'short' or an `ArenaConfig`) and any `EnvConfig` field.
 
   Raises:
-    ValueError: on an unknown body, arena or field, listing the valid ones.
+    ValueError: on an unknown body, arena or field, listing the valid ones, or an invalid
+      config (validated here, once: `CorridorEnv` takes a valid one).
   """
   walker = get_walker(body)
   if config is None:
     config = make_config(**overrides)
   elif overrides:
     raise ValueError("give either config or overrides, not both")
+  else:
+    config.validate()
   return CorridorEnv(config, walker, layouts)
 
 

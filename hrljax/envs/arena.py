@@ -31,15 +31,15 @@ class Layout:
 
 def sample_layout(key: jax.Array, cfg: ArenaConfig) -> Layout:
   """Draws one layout: alternating sides, gaps and coverages uniform in their ranges."""
-  k_side, k_first, k_gap, k_cov = jax.random.split(key, 4)
+  key_side, key_first, key_gap, key_cov = jax.random.split(key, 4)
   n = cfg.n_walls
-  first = jax.random.uniform(k_first, (1,), minval=cfg.first_wall_gap_range[0],
+  first = jax.random.uniform(key_first, (1,), minval=cfg.first_wall_gap_range[0],
                              maxval=cfg.first_wall_gap_range[1])
-  gaps = jax.random.uniform(k_gap, (n - 1,), minval=cfg.spacing_range[0],
+  gaps = jax.random.uniform(key_gap, (n - 1,), minval=cfg.spacing_range[0],
                             maxval=cfg.spacing_range[1])
-  side0 = jnp.where(jax.random.bernoulli(k_side), 1.0, -1.0)
+  side0 = jnp.where(jax.random.bernoulli(key_side), 1.0, -1.0)
   side = side0 * (-1.0) ** jnp.arange(n)
-  coverage = jax.random.uniform(k_cov, (n,), minval=cfg.coverage_range[0],
+  coverage = jax.random.uniform(key_cov, (n,), minval=cfg.coverage_range[0],
                                 maxval=cfg.coverage_range[1])
   return Layout(wall_x=jnp.cumsum(jnp.concatenate([first, gaps])), side=side,
                 coverage=coverage)
@@ -87,4 +87,4 @@ def make_layouts(cfg: ArenaConfig, split: str) -> Layout:
   """All layouts of a pool, batched along axis 0 (one entry in fixed-layout mode)."""
   if cfg.layout == "fixed":
     return jax.tree.map(lambda x: x[None], fixed_layout(cfg))
-  return jax.jit(jax.vmap(lambda k: sample_layout(k, cfg)))(pool_keys(cfg, split))
+  return jax.jit(jax.vmap(lambda key: sample_layout(key, cfg)))(pool_keys(cfg, split))

@@ -172,7 +172,8 @@ def _root_joints(m: mujoco.MjModel,
 
 
 class CorridorEnv:
-  """The walls corridor with one walker. Build it with `hrljax.envs.make_env`.
+  """The walls corridor with one walker. Build it with `hrljax.envs.make_env` (which validates
+  the config; `make_train` validates it as part of the training config).
 
   Attributes:
     cfg: the environment config.
@@ -189,7 +190,6 @@ class CorridorEnv:
   def __init__(self, cfg: EnvConfig, walker: Walker, layouts: str = "train"):
     if layouts not in ("train", "eval"):
       raise ValueError(f"layouts must be 'train' or 'eval', got {layouts!r}")
-    cfg.validate()
     self.cfg, self.walker, self.layouts = cfg, walker, layouts
     self.mj_model = build_model(cfg, walker)
     self.substeps = Substeps(self.mj_model, cfg.n_substeps)
@@ -366,18 +366,18 @@ class CorridorEnv:
 
   def _fresh(self, key: jax.Array) -> tuple[mjx.Data, jax.Array, jax.Array]:
     """A new episode's start data, its layout index drawn from the pool and its rng key."""
-    k_layout, k_pose, k_rng = jax.random.split(key, 3)
-    layout = jax.random.randint(k_layout, (), 0, self.pool_size)
-    return self._start_data(k_pose, layout), layout, k_rng
+    key_layout, key_pose, rng = jax.random.split(key, 3)
+    layout = jax.random.randint(key_layout, (), 0, self.pool_size)
+    return self._start_data(key_pose, layout), layout, rng
 
   def _start_data(self, key: jax.Array, layout: jax.Array) -> mjx.Data:
     """mjx.Data at the start pose with the layout's walls in place; its kinematics are left to
     the caller, unless the walker starts in contact with an acceleration sensor (then it is
     fully forwarded)."""
     cfg, m = self.cfg, self.mj_model
-    k_xy, k_yaw, k_joint = jax.random.split(key, 3)
-    xy = jax.random.uniform(k_xy, (2,), minval=-cfg.init_pos_noise, maxval=cfg.init_pos_noise)
-    yaw = jax.random.uniform(k_yaw, (), minval=-cfg.init_heading_noise,
+    key_xy, key_yaw, key_joint = jax.random.split(key, 3)
+    xy = jax.random.uniform(key_xy, (2,), minval=-cfg.init_pos_noise, maxval=cfg.init_pos_noise)
+    yaw = jax.random.uniform(key_yaw, (), minval=-cfg.init_heading_noise,
                              maxval=cfg.init_heading_noise)
     qpos = jnp.asarray(m.qpos0)
     if self.walker.free_root:
@@ -385,7 +385,7 @@ class CorridorEnv:
           jnp.array([jnp.cos(yaw / 2), 0.0, 0.0, jnp.sin(yaw / 2)]))
     else:
       qpos = qpos.at[0:2].set(xy).at[3].set(yaw)
-    noise = jax.random.uniform(k_joint, self._hinge_adr.shape, minval=-cfg.init_joint_noise,
+    noise = jax.random.uniform(key_joint, self._hinge_adr.shape, minval=-cfg.init_joint_noise,
                                maxval=cfg.init_joint_noise)
     qpos = qpos.at[self._hinge_adr].add(noise)
     mocap = self._data0.mocap_pos.at[self._wall_mocap].set(self._pool_centres[layout])

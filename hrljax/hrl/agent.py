@@ -1,7 +1,8 @@
-"""The two levels' networks bound to their configs: acting, evaluating actions, values.
+"""The two levels' networks bound to their sizes: acting, evaluating actions, values.
 
 Every function takes one level's `LevelParams` (policy and value parameters with the level's
-observation normaliser) and inputs with any leading batch axes.
+observation normaliser) and network inputs with any leading batch axes. How one env acts with
+both levels (which input each level gets, when the HL decides) is `hrljax.hrl.acting`.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from brax.training.acme import running_statistics
 from flax import struct
 
 from hrljax.hrl import guiding, networks
-from hrljax.hrl.config import N_SUBGOALS, TrainConfig
+from hrljax.hrl.config import N_SUBGOALS, NetConfig
 
 NORM_CLIP = 10.0
 """Normalised observations are clipped to +-NORM_CLIP."""
@@ -53,25 +54,29 @@ def _norm(x: jax.Array, mean: jax.Array, std: jax.Array) -> jax.Array:
 
 @dataclasses.dataclass(frozen=True)
 class HighLevel:
-  """The HL: a categorical policy over subgoals from the minimap, position and heading."""
+  """The HL: a categorical policy over subgoals from the minimap, position and heading.
 
-  cfg: TrainConfig
+  Attributes:
+    net: the network sizes (the HL reads its CNN's and MLP's).
+  """
+
+  net: NetConfig
 
   @property
   def policy_net(self) -> networks.HLNet:
-    n = self.cfg.net
+    n = self.net
     return networks.HLNet(n.conv_features, n.conv_patches, n.hl_hidden, N_SUBGOALS)
 
   @property
   def value_net(self) -> networks.HLNet:
-    n = self.cfg.net
+    n = self.net
     return networks.HLNet(n.conv_features, n.conv_patches, n.hl_hidden, 1)
 
   def init(self, key: jax.Array, example: networks.HLInput) -> LevelParams:
     """Fresh parameters and normaliser for inputs shaped like `example` (unbatched)."""
-    k_pi, k_v = jax.random.split(key)
-    return LevelParams(nets=Nets(policy=self.policy_net.init(k_pi, example),
-                                 value=self.value_net.init(k_v, example)),
+    key_pi, key_v = jax.random.split(key)
+    return LevelParams(nets=Nets(policy=self.policy_net.init(key_pi, example),
+                                 value=self.value_net.init(key_v, example)),
                        normalizer=running_statistics.init_state(example))
 
   def normalize(self, p: LevelParams, x: networks.HLInput) -> networks.HLInput:
@@ -103,17 +108,21 @@ class HighLevel:
 
 @dataclasses.dataclass(frozen=True)
 class LowLevel:
-  """The LL (or a flat policy): a tanh-Gaussian over the body's actions."""
+  """The LL (or a flat policy): a tanh-Gaussian over the body's actions.
 
-  cfg: TrainConfig
+  Attributes:
+    net: the network sizes (the LL reads its streams' and head's, and the CNN's when it sees
+      the minimap).
+    action_size: the body's number of actuators.
+    with_minimap: the network also sees the minimap (`AgentSpec.ll_minimap`).
+  """
+
+  net: NetConfig
   action_size: int
-
-  @property
-  def with_minimap(self) -> bool:
-    return self.cfg.agent == "flat-minimap"
+  with_minimap: bool = False
 
   def _net(self, out: int) -> networks.LLNet:
-    n = self.cfg.net
+    n = self.net
     return networks.LLNet(n.ray_hidden, n.body_hidden, n.head_hidden, out,
                           n.conv_features if self.with_minimap else (),
                           n.conv_patches)
@@ -124,9 +133,9 @@ class LowLevel:
 
   def init(self, key: jax.Array, example: networks.LLInput) -> LevelParams:
     """Fresh parameters and normaliser for inputs shaped like `example` (unbatched)."""
-    k_pi, k_v = jax.random.split(key)
-    return LevelParams(nets=Nets(policy=self._net(self.dist.param_size).init(k_pi, example),
-                                 value=self._net(1).init(k_v, example)),
+    key_pi, key_v = jax.random.split(key)
+    return LevelParams(nets=Nets(policy=self._net(self.dist.param_size).init(key_pi, example),
+                                 value=self._net(1).init(key_v, example)),
                        normalizer=running_statistics.init_state(example))
 
   def input(self, obs, subgoal: jax.Array | None) -> networks.LLInput:

@@ -7,14 +7,51 @@ field here is a flag and this file is the one source of truth for defaults.
 from __future__ import annotations
 
 import dataclasses
+import typing
 from typing import Literal
 
 from hrljax.envs.config import EnvConfig, check_choices, check_range
 
-AGENTS = ("hrl", "flat", "flat-minimap", "hrl-noguide")
+Agent = Literal["hrl", "flat", "flat-minimap", "hrl-noguide"]
 """`hrl`: the paper's system. `flat`: a two-stream network like the LL trained on the task
 reward. `flat-minimap`: the same with the minimap as an extra input. `hrl-noguide`: the
 hierarchy with the LL trained on the task reward instead of the guiding reward."""
+
+AGENTS: tuple[str, ...] = typing.get_args(Agent)
+
+GuideMetric = Literal["projection", "cosine", "euclidean"]
+"""The guiding reward's quasi-metric (appendix D; `hrljax.hrl.guiding`)."""
+
+LLDiscountMode = Literal["constant", "block"]
+"""'constant': the LL's discount runs over the whole episode (one ongoing task); 'block':
+gamma = 0 at each subgoal boundary (every subgoal an independent task)."""
+
+LLReward = Literal["guide", "task"]
+"""What the LL (or a flat policy) is trained on: the guiding reward or the task reward."""
+
+
+@dataclasses.dataclass(frozen=True)
+class AgentSpec:
+  """What an agent name means, decoded once (`AGENT_SPECS`).
+
+  Attributes:
+    hierarchical: an HL picks a subgoal every k steps (else a flat policy acts alone).
+    ll_reward: what the LL (or the flat policy) is trained on.
+    ll_minimap: the LL's network also sees the minimap.
+  """
+
+  hierarchical: bool
+  ll_reward: LLReward
+  ll_minimap: bool = False
+
+
+AGENT_SPECS: dict[str, AgentSpec] = {
+    "hrl": AgentSpec(hierarchical=True, ll_reward="guide"),
+    "flat": AgentSpec(hierarchical=False, ll_reward="task"),
+    "flat-minimap": AgentSpec(hierarchical=False, ll_reward="task", ll_minimap=True),
+    "hrl-noguide": AgentSpec(hierarchical=True, ll_reward="task"),
+}
+assert tuple(AGENT_SPECS) == AGENTS
 
 N_SUBGOALS = 8
 """The eight (inter-)cardinal subgoal directions; subgoal j points at angle j * 45 degrees."""
@@ -128,7 +165,7 @@ class TrainConfig:
   """
 
   body: str = "ball"
-  agent: Literal["hrl", "flat", "flat-minimap", "hrl-noguide"] = "hrl"
+  agent: Agent = "hrl"
   env: EnvConfig = EnvConfig()
   seed: int = 0
   seeds: tuple[int, ...] = ()
@@ -136,8 +173,8 @@ class TrainConfig:
   num_envs: int = 64
   k: int = 10
   blocks_per_rollout: int = 4
-  guide_metric: Literal["projection", "cosine", "euclidean"] = "projection"
-  ll_discount_mode: Literal["constant", "block"] = "constant"
+  guide_metric: GuideMetric = "projection"
+  ll_discount_mode: LLDiscountMode = "constant"
   freeze_hl: bool = False
   freeze_ll: bool = False
   hl_warmup_steps: int = 0
@@ -179,14 +216,19 @@ class TrainConfig:
     return -(-self.hl_warmup_steps // self.steps_per_update)
 
   @property
-  def hierarchical(self) -> bool:
-    """Whether the agent has an HL (else it is a flat baseline)."""
-    return self.agent in ("hrl", "hrl-noguide")
+  def agent_spec(self) -> AgentSpec:
+    """What `agent` means: whether it has an HL, what its LL is trained on, what it sees."""
+    return AGENT_SPECS[self.agent]
 
   @property
-  def ll_reward(self) -> str:
-    """What the LL (or the flat policy) is trained on: 'guide' or 'task'."""
-    return "guide" if self.agent == "hrl" else "task"
+  def hierarchical(self) -> bool:
+    """Whether the agent has an HL (else it is a flat baseline)."""
+    return self.agent_spec.hierarchical
+
+  @property
+  def eval_blocks(self) -> int:
+    """HL blocks of an evaluation episode: enough k-step blocks to cover the time limit."""
+    return -(-self.env.time_limit // self.k)
 
   def validate(self) -> None:
     """Raises ValueError with a one-line message on an inconsistent config."""

@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 
 from hrljax.hrl.agent import LevelParams
-from hrljax.hrl.train import EvalMetrics, Metrics, Trainer, TrainState
+from hrljax.hrl.trainer import EvalMetrics, Metrics, Trainer, TrainState
 
 
 def _state_axes(state: TrainState, carry: bool) -> TrainState:

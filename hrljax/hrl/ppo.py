@@ -80,16 +80,16 @@ def update(level: LevelState, samples: Samples, key: jax.Array, evaluate: Evalua
 
   def minibatch(carry, xs):
     nets, opt_state = carry
-    mb, k = xs
-    grads, terms = jax.grad(_loss, has_aux=True)(nets, normalizer, mb, k, evaluate, cfg)
+    mb, key = xs
+    grads, terms = jax.grad(_loss, has_aux=True)(nets, normalizer, mb, key, evaluate, cfg)
     updates, opt_state = optimizer.update(grads, opt_state, nets)
     return (optax.apply_updates(nets, updates), opt_state), terms
 
-  def epoch(carry, k):
-    k_perm, k_mb = jax.random.split(k)
-    perm = jax.random.permutation(k_perm, n)
+  def epoch(carry, key):
+    key_perm, key_mb = jax.random.split(key)
+    perm = jax.random.permutation(key_perm, n)
     shuffled = jax.tree.map(lambda x: x[perm].reshape((m, n // m) + x.shape[1:]), samples)
-    return jax.lax.scan(minibatch, carry, (shuffled, jax.random.split(k_mb, m)))
+    return jax.lax.scan(minibatch, carry, (shuffled, jax.random.split(key_mb, m)))
 
   (nets, opt_state), terms = jax.lax.scan(
       epoch, (level.params.nets, level.opt_state), jax.random.split(key, cfg.update_epochs))

@@ -4,7 +4,8 @@ over the k LL steps of each subgoal block, over a batch of envs.
 Episodes restart only at block boundaries: an env whose episode ends inside a block is held
 (its state frozen, its steps marked invalid) until the block ends, so every HL decision is
 taken at an episode's block start and an episode that ends mid-block ends its HL transition
-there. Arrays are time-major: `[k, B, ...]` inside a block, `[n_blocks, ...]` outside.
+there. Arrays are time-major: `[k, B, ...]` inside a block, `[n_blocks, ...]` outside. How
+each env acts is `hrljax.hrl.acting.Actor`'s single-env functions, `vmap`ped here once.
 """
 
 from __future__ import annotations
@@ -16,28 +17,10 @@ import jax.numpy as jnp
 from flax import struct
 
 from hrljax.envs.corridor import CorridorEnv, State
-from hrljax.hrl import guiding, networks
-from hrljax.hrl.agent import HighLevel, LevelParams, LowLevel
-from hrljax.hrl.config import TrainConfig
-
-
-@struct.dataclass
-class Decision:
-  """The HL's choice for the current block, per env (flat agents: subgoal 0, unused).
-
-  Attributes:
-    subgoal: (B,) int32 subgoal index.
-    logp: (B,) its log-probability.
-    value: (B,) the HL value b^H of the decision's observation.
-    hl_in: the HL's input at the decision, (B, ...).
-    start_pos: (B, 2) walker position at the decision, metres.
-  """
-
-  subgoal: jax.Array
-  logp: jax.Array
-  value: jax.Array
-  hl_in: networks.HLInput
-  start_pos: jax.Array
+from hrljax.hrl import guiding
+from hrljax.hrl.acting import Actor, Decision
+from hrljax.hrl.agent import LevelParams
+from hrljax.hrl.config import GuideMetric
 
 
 @struct.dataclass
@@ -107,33 +90,34 @@ class Block:
   hl_value_end: jax.Array
 
 
+def _env_keys(key: jax.Array, env: State) -> jax.Array:
+  """(B, 2) one key per env of the batch `env`."""
+  return jax.random.split(key, env.reward.shape[0])
+
+
 @dataclasses.dataclass(frozen=True)
 class Rollout:
-  """Binds the env, both levels and the config into the rollout's pure functions."""
+  """Binds an env and the actor into the rollout's pure functions over a batch of envs.
 
-  cfg: TrainConfig
+  Attributes:
+    env: the env (its layout pool: training or held-out).
+    actor: how one env acts; its `k` is the inner scan's length.
+    guide_metric: the guiding reward's quasi-metric.
+  """
+
   env: CorridorEnv
-  high: HighLevel
-  low: LowLevel
+  actor: Actor
+  guide_metric: GuideMetric
 
   def decide(self, hl: LevelParams | None, env: State, key: jax.Array,
              deterministic: bool = False) -> Decision:
-    """The HL's decision for a batch of env states (a constant one for flat agents)."""
-    hl_in = jax.vmap(networks.hl_input)(env.obs)
-    b = env.reward.shape[0]
-    if hl is None:
-      zeros = jnp.zeros((b,))
-      return Decision(subgoal=jnp.zeros((b,), jnp.int32), logp=zeros, value=zeros,
-                      hl_in=hl_in, start_pos=env.obs.pos)
-    subgoal, logp, value = self.high.act(hl, hl_in, key, deterministic)
-    return Decision(subgoal=subgoal, logp=logp, value=value, hl_in=hl_in,
-                    start_pos=env.obs.pos)
+    """The HL's decisions for a batch of env states (constant ones for flat agents)."""
+    decide = lambda obs, key: self.actor.decide(hl, obs, key, deterministic)
+    return jax.vmap(decide)(env.obs, _env_keys(key, env))
 
-  def ll_inputs(self, env: State, subgoal: jax.Array) -> networks.LLInput:
-    """The LL inputs of a batch of env states under `subgoal` (B,)."""
-    if self.cfg.hierarchical:
-      return jax.vmap(self.low.input)(env.obs, subgoal)
-    return jax.vmap(lambda o: self.low.input(o, None))(env.obs)
+  def ll_values(self, ll: LevelParams, env: State, subgoal: jax.Array) -> jax.Array:
+    """(B,) b^L of a batch of env states under `subgoal` (B,)."""
+    return jax.vmap(self.actor.ll_value, in_axes=(None, 0, 0))(ll, env.obs, subgoal)
 
   def restart(self, env: State) -> State:
     """Starts a fresh episode in every env whose episode is over."""
@@ -144,15 +128,16 @@ class Rollout:
   def _ll_step(self, ll: LevelParams, decision: Decision, deterministic: bool,
                env: State, key: jax.Array) -> tuple[State, LLStep]:
     with jax.named_scope("ll_act"):
-      inp = self.ll_inputs(env, decision.subgoal)
-      raw, action, logp, value = self.low.act(ll, inp, key, deterministic)
+      act = jax.vmap(lambda obs, goal, key: self.actor.ll_act(ll, obs, goal, key, deterministic))(
+          env.obs, decision.subgoal, _env_keys(key, env))
     active = ~env.done
     with jax.named_scope("env_step"):
-      stepped = jax.vmap(self.env.where)(active, jax.vmap(self.env.advance)(env, action), env)
+      stepped = jax.vmap(self.env.where)(active, jax.vmap(self.env.advance)(env, act.action),
+                                         env)
     guide = jax.vmap(guiding.guiding_reward, in_axes=(0, 0, 0, None, None))(
-        stepped.obs.pos, decision.start_pos, decision.subgoal, self.cfg.k, self.cfg.guide_metric)
+        stepped.obs.pos, decision.start_pos, decision.subgoal, self.actor.k, self.guide_metric)
     info = stepped.info
-    step = LLStep(inp=inp, raw_action=raw, logp=logp, value=value,
+    step = LLStep(inp=act.inp, raw_action=act.raw_action, logp=act.logp, value=act.value,
                   task_reward=jnp.where(active, stepped.reward, 0.0),
                   guide_reward=jnp.where(active, guide, 0.0),
                   terminated=active & info.terminated, truncated=active & info.truncated,
@@ -163,25 +148,26 @@ class Rollout:
 
   def block(self, hl: LevelParams | None, ll: LevelParams, carry: Carry,
             deterministic: bool = False, restart: bool = True) -> tuple[Carry, Block]:
-    """k LL steps under the carried decision, then a new decision for the next block."""
-    rng, k_steps, k_hl = jax.random.split(carry.rng, 3)
+    """`actor.k` LL steps under the carried decision, then a new decision for the next block."""
+    rng, key_steps, key_hl = jax.random.split(carry.rng, 3)
+    k = self.actor.k
     step = lambda env, key: self._ll_step(ll, carry.decision, deterministic, env, key)
-    env, steps = jax.lax.scan(step, carry.env, jax.random.split(k_steps, self.cfg.k))
-    ll_end = self.low.value(ll, self.ll_inputs(env, carry.decision.subgoal))
-    hl_end = (self.high.value(hl, jax.vmap(networks.hl_input)(env.obs)) if hl is not None
+    env, steps = jax.lax.scan(step, carry.env, jax.random.split(key_steps, k), length=k)
+    ll_end = self.ll_values(ll, env, carry.decision.subgoal)
+    hl_end = (jax.vmap(self.actor.hl_value, in_axes=(None, 0))(hl, env.obs) if hl is not None
               else jnp.zeros_like(ll_end))
     if restart:
       with jax.named_scope("restart"):
         env = self.restart(env)
     with jax.named_scope("hl_act"):
-      decision = self.decide(hl, env, k_hl, deterministic)
+      decision = self.decide(hl, env, key_hl, deterministic)
     block = Block(ll=steps, decision=carry.decision, ll_value_end=ll_end, hl_value_end=hl_end)
     return Carry(env=env, decision=decision, rng=rng), block
 
-  def start(self, hl: LevelParams | None, key: jax.Array, num_envs: int | None = None,
+  def start(self, hl: LevelParams | None, key: jax.Array, num_envs: int,
             stagger: bool = False, deterministic: bool = False) -> Carry:
-    """Resets `num_envs` envs (default: the training batch) and takes the first decision (the
-    HL's mode with `deterministic`, as evaluation does).
+    """Resets `num_envs` envs and takes the first decision (the HL's mode with
+    `deterministic`, as evaluation does).
 
     With `stagger`, each env's first episode starts at a random step count in
     [0, time_limit), so that the batch's episodes do not all end (and restart) together; these
@@ -189,19 +175,17 @@ class Rollout:
     statistics (the rewards they earn are unaffected). That NaN has the dtype of a stepped
     env's return (not a weak type), so the first update and the next share one trace.
     """
-    k_env, k_hl, k_stagger, rng = jax.random.split(key, 4)
-    n = num_envs or self.cfg.num_envs
-    states = jax.vmap(self.env.reset)(jax.random.split(k_env, n))
+    key_env, key_hl, key_stagger, rng = jax.random.split(key, 4)
+    states = jax.vmap(self.env.reset)(jax.random.split(key_env, num_envs))
     if stagger:
-      offset = jax.random.randint(k_stagger, (n,), 0, self.cfg.env.time_limit)
+      offset = jax.random.randint(key_stagger, (num_envs,), 0, self.env.cfg.time_limit)
       states = states.replace(info=states.info.replace(
           step=offset.astype(jnp.int32),
-          episode_return=jnp.full((n,), jnp.nan, states.info.episode_return.dtype)))
-    return Carry(env=states, decision=self.decide(hl, states, k_hl, deterministic), rng=rng)
+          episode_return=jnp.full((num_envs,), jnp.nan, states.info.episode_return.dtype)))
+    return Carry(env=states, decision=self.decide(hl, states, key_hl, deterministic), rng=rng)
 
   def run(self, hl: LevelParams | None, ll: LevelParams, carry: Carry, n_blocks: int,
           deterministic: bool = False, restart: bool = True) -> tuple[Carry, Block]:
     """`n_blocks` blocks; the returned `Block` is stacked along a leading [n_blocks] axis."""
     body = lambda c, _: self.block(hl, ll, c, deterministic, restart)
     return jax.lax.scan(body, carry, None, length=n_blocks)
-

@@ -61,7 +61,7 @@ class Checkpoint:
 
 def like(trainer, size: int = 1) -> Checkpoint:
   """The structure of a checkpoint of a population of `size` members of `trainer` (a
-  `hrljax.hrl.train.Trainer`): shapes and dtypes only, computed without running anything;
+  `hrljax.hrl.trainer.Trainer`): shapes and dtypes only, computed without running anything;
   what `restore` needs."""
   keys = jax.ShapeDtypeStruct((size, 2), jnp.uint32)
   hl, ll = jax.eval_shape(jax.vmap(trainer.init_levels), keys)

@@ -38,7 +38,7 @@ import numpy as np
 from hrljax.hrl.agent import LevelParams
 from hrljax.hrl.config import TrainConfig
 from hrljax.hrl.population import Population
-from hrljax.hrl.train import Trainer, TrainState, make_train
+from hrljax.hrl.trainer import Trainer, TrainState, make_train
 from hrljax.run import checkpoint, configio, lock, metrics, plots
 from hrljax.run.errors import RunFailed, UserError, check_writable_dir
 from hrljax.run.source import SOURCE_FILE, Source
@@ -374,11 +374,14 @@ def train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None = None,
     checkpoint written at the next update boundary.
 
   Raises:
+    ValueError: on an invalid `cfg` (validated here, where every run enters: the command line,
+      a transfer, a study and a library call alike), before anything is written.
     UserError: on a directory that cannot take the run (`check_run_dir`), one another process
       trains in, or a negative time budget, before anything is written.
     RunFailed: after `MAX_SKIPPED_UPDATES` non-finite updates in a row.
   """
   t_start = time.time()
+  cfg.validate()
   if time_budget_s is not None and not time_budget_s >= 0:
     raise UserError(f"--time-budget-s must be >= 0, got {time_budget_s}")
   check_run_dir(run_dir, cfg)

@@ -21,7 +21,7 @@ def _results():
   return [_result("floor", 4096, 1000, 1.0), a, _result("b", 4096, 720, 1.0),
           _result("c", 4096, 800, 2.0, note="one update"), _result("d", 4096, 1000, 2.0),
           _result("a", 1024, 100, 1.0),
-          Result("c", 1024, 40960, 5, skipped="hrljax.hrl.train is not importable yet")]
+          Result("c", 1024, 40960, 5, skipped="hrljax.hrl.trainer is not importable yet")]
 
 
 def _meta(backend="gpu", body="ant"):
@@ -62,7 +62,7 @@ def test_write_json_and_markdown(tmp_path):
   assert a["physics_steps_per_s"] == pytest.approx(4000.0)
   assert a["times_s"] == [1.0, 1.25, 9.0] and a["compile_s"] == 1.5
   assert a["memory_bytes"]["total"] == 5 * 2 ** 20
-  assert data["results"][-1]["skipped"].startswith("hrljax.hrl.train")
+  assert data["results"][-1]["skipped"].startswith("hrljax.hrl.trainer")
   assert data["results"][-1]["env_steps_per_s"] is None
   ratios = {r["name"]: r for r in data["ratios"]}
   assert ratios["c/d"] == dict(name="c/d", num_envs=4096, value=pytest.approx(0.8), minimum=1.0,
@@ -74,7 +74,7 @@ def test_write_json_and_markdown(tmp_path):
   assert "| 4096 | (b)/(a) | 0.90 | >= 0.9 | PASS |" in md
   assert "| 4096 | (c)/(d) | 0.80 | >= 1 | MISS |" in md
   assert "| 4096 | floor/(a) |" not in md and "| 4096 | (a)/floor | 0.80 | >= 0.8 | PASS |" in md
-  assert "skipped: hrljax.hrl.train is not importable yet" in md
+  assert "skipped: hrljax.hrl.trainer is not importable yet" in md
   assert "- what is timed" in md and "one update" in md
 
 

@@ -20,7 +20,7 @@ import pytest
 from experiments import paths
 from hrljax.envs.arena import make_layouts
 from hrljax.hrl.guiding import SUBGOAL_DIRECTIONS
-from hrljax.hrl.rollout import Carry, Rollout
+from hrljax.hrl.rollout import Carry
 from hrljax.policy import Policy, load_policy
 from hrljax.run import loop
 from hrljax.run.errors import cli
@@ -57,14 +57,13 @@ def _trainer_rollout(policy: Policy, keys: jax.Array):
   its own key.)"""
   cfg = policy.config
   trainer = loop.compiled(cfg).trainer
-  rollout = Rollout(cfg, trainer.eval_env, trainer.high, trainer.low)
+  rollout = trainer.eval_rollout
 
   def run(hl, ll, keys):
     env = jax.vmap(trainer.eval_env.reset)(keys)
     key = jax.random.PRNGKey(0)  # unused: greedy
     carry = Carry(env=env, decision=rollout.decide(hl, env, key, deterministic=True), rng=key)
-    n_blocks = math.ceil(cfg.env.time_limit / cfg.k)
-    return rollout.run(hl, ll, carry, n_blocks, deterministic=True, restart=False)[1]
+    return rollout.run(hl, ll, carry, cfg.eval_blocks, deterministic=True, restart=False)[1]
 
   return jax.tree.map(np.asarray, jax.jit(run)(policy.hl_params, policy.ll_params, keys))
 

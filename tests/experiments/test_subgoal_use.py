@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from experiments import subgoal_use
-from experiments.subgoal_use import Trace
+from experiments.paths import Step
 
 
 def _trace(pos, subgoal, new_block, alive, success=None):
@@ -14,8 +14,9 @@ def _trace(pos, subgoal, new_block, alive, success=None):
   col = lambda x, dt: np.asarray(x, dt)[:, None]
   pos = np.asarray(pos, np.float32)[:, None, :]
   success = [False] * len(subgoal) if success is None else success
-  return Trace(pos=pos, subgoal=col(subgoal, np.int32), new_block=col(new_block, bool),
-               alive=col(alive, bool), success=col(success, bool))
+  return Step(pos=pos, subgoal=col(subgoal, np.int32), new_block=col(new_block, bool),
+              alive=col(alive, bool), reward=col([0.0] * len(subgoal), np.float32),
+              success=col(success, bool))
 
 
 def test_blocks_measure_along_the_subgoal_and_end_before_the_reset():

@@ -16,7 +16,7 @@ import pytest
 from hrljax.envs import make_config
 from hrljax.hrl.config import TrainConfig
 from hrljax.hrl.rollout import Block, Carry
-from hrljax.hrl.train import Metrics, Trainer, TrainState, make_train
+from hrljax.hrl.trainer import Metrics, Trainer, TrainState, make_train
 
 TINY = TrainConfig(body="ball", env=make_config("short"), num_envs=32, blocks_per_rollout=2,
                    k=20, ll_discount_mode="block", eval_envs=4)

@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from hrljax.hrl import population
-from hrljax.hrl.train import _zero_terms, make_train
+from hrljax.hrl.trainer import _zero_terms, make_train
 from hrljax.run import loop
 
 from tests.run.conftest import tiny_config

@@ -20,7 +20,8 @@ import pytest
 
 from hrljax.hrl import targets
 from hrljax.hrl.config import PPOConfig
-from hrljax.hrl.rollout import Block, Decision, LLStep
+from hrljax.hrl.acting import Decision
+from hrljax.hrl.rollout import Block, LLStep
 
 N, K, B = 3, 4, 5
 TERMINATED = [(0, 1, 1), (1, 3, 3), (2, 0, 4)]  # (block, step, env)

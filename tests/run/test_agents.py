@@ -13,7 +13,7 @@ import pytest
 
 from hrljax import transfer
 from hrljax.envs import make_env
-from hrljax.hrl.train import make_train
+from hrljax.hrl.trainer import make_train
 from hrljax.policy import load_policy
 from hrljax.run import loop
 from hrljax.run.errors import cli
@@ -57,14 +57,15 @@ def test_each_agent_builds_its_levels(first_obs, agent, minimap, hierarchical, r
   env, obs = first_obs
   cfg = tiny_config(agent=agent)
   trainer = make_train(cfg)
-  assert cfg.hierarchical == hierarchical and cfg.ll_reward == reward
-  assert trainer.low.with_minimap == (agent == "flat-minimap")
-  x = trainer.low.input(obs, jnp.int32(2) if hierarchical else None)
+  spec = cfg.agent_spec
+  assert spec.hierarchical == hierarchical and spec.ll_reward == reward
+  assert trainer.actor.low.with_minimap == spec.ll_minimap == (agent == "flat-minimap")
+  x = trainer.actor.ll_input(obs, jnp.int32(2))
   np.testing.assert_array_equal(x.minimap, obs.minimap if agent == "flat-minimap"
                                 else np.zeros((1, 1), np.float32))
-  ll = trainer.low.init(jax.random.PRNGKey(0), x)
+  ll = trainer.actor.low.init(jax.random.PRNGKey(0), x)
   assert ll.normalizer.mean.minimap.shape == minimap
-  raw, action, logp, value = trainer.low.act(ll, x, jax.random.PRNGKey(1))
+  raw, action, logp, value = trainer.actor.low.act(ll, x, jax.random.PRNGKey(1))
   assert action.shape == (env.action_size,)
   assert np.all(np.isfinite([*np.asarray(action), float(logp), float(value)]))
 

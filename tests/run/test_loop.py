@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from hrljax.hrl import population
-from hrljax.hrl.train import make_train
+from hrljax.hrl.trainer import make_train
 from hrljax.run import checkpoint, loop, metrics
 from hrljax.run.errors import UserError
 

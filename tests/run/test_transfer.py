@@ -12,7 +12,7 @@ import pytest
 
 from hrljax import transfer
 from hrljax.hrl import guiding, networks, targets
-from hrljax.hrl.train import make_train
+from hrljax.hrl.trainer import make_train
 from hrljax.policy import load_policy
 from hrljax.run import configio, loop
 from hrljax.run.errors import cli
@@ -109,7 +109,7 @@ def test_hl_drives_bodies_of_other_sizes(source_run, body):
   state = jax.jit(lambda k: trainer.init(k, src.hl_params))(jax.random.PRNGKey(2))
   assert _same(state.hl.params, src.hl_params)
   d = state.carry.decision
-  logits = trainer.high.logits(src.hl_params, d.hl_in)
+  logits = trainer.actor.high.logits(src.hl_params, d.hl_in)
   expected = jnp.take_along_axis(jax.nn.log_softmax(logits), d.subgoal[:, None], 1)[:, 0]
   np.testing.assert_allclose(np.asarray(d.logp), np.asarray(expected), atol=1e-5)
 

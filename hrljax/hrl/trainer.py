@@ -8,17 +8,17 @@ rollout over `num_envs` envs and the PPO updates of both levels — and is meant
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import jax
 import jax.numpy as jnp
 from brax.training.acme import running_statistics
 from flax import struct
 
-from hrljax.envs import make_env
 from hrljax.envs.corridor import CorridorEnv
+from hrljax.envs.walkers import get_walker
 from hrljax.hrl import networks, ppo, targets
-from hrljax.hrl.agent import HighLevel, LevelParams, LowLevel
+from hrljax.hrl.acting import Actor, make_actor
+from hrljax.hrl.agent import LevelParams
 from hrljax.hrl.config import N_SUBGOALS, TrainConfig
 from hrljax.hrl.losses import PPOTerms
 from hrljax.hrl.rollout import Block, Carry, Rollout
@@ -134,21 +134,25 @@ class Trainer:
 
   Attributes:
     cfg: the training config.
-    env: the training env (training layout pool).
-    eval_env: the same env on the held-out layout pool.
-    high: the HL.
-    low: the LL.
+    actor: how one env acts (both levels, the agent's spec, k).
+    rollout: the rollout over the training env (training layout pool).
+    eval_rollout: the same over the held-out layout pool.
   """
 
   cfg: TrainConfig
-  env: CorridorEnv
-  eval_env: CorridorEnv
-  high: HighLevel
-  low: LowLevel
+  actor: Actor
+  rollout: Rollout
+  eval_rollout: Rollout
 
   @property
-  def rollout(self) -> Rollout:
-    return Rollout(self.cfg, self.env, self.high, self.low)
+  def env(self) -> CorridorEnv:
+    """The training env."""
+    return self.rollout.env
+
+  @property
+  def eval_env(self) -> CorridorEnv:
+    """The env on held-out layouts."""
+    return self.eval_rollout.env
 
   @property
   def steps_per_update(self) -> int:
@@ -157,11 +161,11 @@ class Trainer:
 
   def init_params(self, key: jax.Array) -> tuple[LevelParams | None, LevelParams]:
     """Fresh HL (None for flat agents) and LL parameters with empty normalisers."""
-    k_obs, k_hl, k_ll = jax.random.split(key, 3)
-    obs = self.env.reset(k_obs).obs
-    hl = self.high.init(k_hl, networks.hl_input(obs)) if self.cfg.hierarchical else None
-    ll = self.low.init(k_ll, self.low.input(obs, jnp.zeros((), jnp.int32)
-                                            if self.cfg.hierarchical else None))
+    key_obs, key_hl, key_ll = jax.random.split(key, 3)
+    obs = self.env.reset(key_obs).obs
+    actor = self.actor
+    hl = actor.high.init(key_hl, networks.hl_input(obs)) if actor.spec.hierarchical else None
+    ll = actor.low.init(key_ll, actor.ll_input(obs, jnp.zeros((), jnp.int32)))
     return hl, ll
 
   def init_levels(self, key: jax.Array, hl: LevelParams | None = None,
@@ -181,23 +185,24 @@ class Trainer:
   def init(self, key: jax.Array, hl: LevelParams | None = None,
            ll: LevelParams | None = None) -> TrainState:
     """A fresh training state; `hl` / `ll` replace the fresh parameters (for transfer)."""
-    k_params, rng = jax.random.split(key)
-    hl_state, ll_state = self.init_levels(k_params, hl, ll)
+    key_params, rng = jax.random.split(key)
+    hl_state, ll_state = self.init_levels(key_params, hl, ll)
     return self.restart(TrainState(hl=hl_state, ll=ll_state, carry=None, rng=rng,
                                    update=jnp.zeros((), jnp.int32)))
 
   def restart(self, state: TrainState) -> TrainState:
     """Starts fresh episodes in every env (and the HL's first decisions), keyed by the state's
     key. Everything else is kept; the state's carry may be None."""
-    rng, k_start = jax.random.split(state.rng)
+    rng, key_start = jax.random.split(state.rng)
     hl = state.hl.params if state.hl is not None else None
-    return state.replace(carry=self.rollout.start(hl, k_start, stagger=True), rng=rng)
+    carry = self.rollout.start(hl, key_start, self.cfg.num_envs, stagger=True)
+    return state.replace(carry=carry, rng=rng)
 
   def update(self, state: TrainState) -> tuple[TrainState, Metrics]:
     """One training step: a rollout of `blocks_per_rollout` blocks, then PPO at both levels;
     a level whose update turns out non-finite keeps its state (`Metrics.skipped_updates`)."""
     cfg = self.cfg
-    rng, k_ll, k_hl = jax.random.split(state.rng, 3)
+    rng, key_ll, key_hl = jax.random.split(state.rng, 3)
     hl = state.hl.params if state.hl is not None else None
     with jax.named_scope("rollout"):
       carry, blocks = self.rollout.run(hl, state.ll.params, state.carry,
@@ -205,11 +210,11 @@ class Trainer:
     ll_state, ll_terms, skipped = state.ll, _zero_terms(), jnp.zeros(())
     if not cfg.freeze_ll:
       with jax.named_scope("ll_ppo"):
-        ll_state, ll_terms = self._update_ll(state.ll, blocks, carry, k_ll)
+        ll_state, ll_terms = self._update_ll(state.ll, blocks, carry, key_ll)
         ll_state, skipped = _unless_nonfinite(state.ll, ll_state, ll_terms)
     hl_state, hl_terms = state.hl, _zero_terms()
     if state.hl is not None and not cfg.freeze_hl:
-      train_hl = lambda: self._update_hl(state.hl, blocks, carry, k_hl)
+      train_hl = lambda: self._update_hl(state.hl, blocks, carry, key_hl)
       with jax.named_scope("hl_ppo"):
         if cfg.hl_warmup_updates:
           hl_state, hl_terms = jax.lax.cond(state.update < cfg.hl_warmup_updates,
@@ -224,14 +229,15 @@ class Trainer:
   def _update_ll(self, level: ppo.LevelState, blocks: Block, carry: Carry,
                  key: jax.Array) -> tuple[ppo.LevelState, PPOTerms]:
     cfg = self.cfg
-    boot = self.low.value(level.params, self.rollout.ll_inputs(carry.env, carry.decision.subgoal))
-    adv, target = targets.ll_targets(blocks, boot, cfg.ll, cfg.ll_reward, cfg.ll_discount_mode)
+    boot = self.rollout.ll_values(level.params, carry.env, carry.decision.subgoal)
+    adv, target = targets.ll_targets(blocks, boot, cfg.ll, cfg.agent_spec.ll_reward,
+                                     cfg.ll_discount_mode)
     s = blocks.ll
     samples = ppo.Samples(inp=_flatten(s.inp, 3), action=_flatten(s.raw_action, 3),
                           logp=s.logp.reshape(-1), adv=adv.reshape(-1), target=target.reshape(-1),
                           weight=s.valid.reshape(-1).astype(jnp.float32))
     level = self._with_normalizer(level, samples)
-    return ppo.update(level, samples, key, self.low.evaluate, ppo.make_optimizer(cfg.ll), cfg.ll)
+    return ppo.update(level, samples, key, self.actor.low.evaluate, ppo.make_optimizer(cfg.ll), cfg.ll)
 
   def _update_hl(self, level: ppo.LevelState, blocks: Block, carry: Carry,
                  key: jax.Array) -> tuple[ppo.LevelState, PPOTerms]:
@@ -242,7 +248,7 @@ class Trainer:
                           logp=d.logp.reshape(-1), adv=adv.reshape(-1), target=target.reshape(-1),
                           weight=jnp.ones_like(d.logp).reshape(-1))
     level = self._with_normalizer(level, samples)
-    return ppo.update(level, samples, key, self.high.evaluate, ppo.make_optimizer(cfg.hl), cfg.hl)
+    return ppo.update(level, samples, key, self.actor.high.evaluate, ppo.make_optimizer(cfg.hl), cfg.hl)
 
   @staticmethod
   def _with_normalizer(level: ppo.LevelState, samples: ppo.Samples) -> ppo.LevelState:
@@ -274,10 +280,9 @@ class Trainer:
                       key: jax.Array) -> EvalMetrics:
     """`evaluate` for given parameters."""
     cfg = self.cfg
-    rollout = Rollout(cfg, self.eval_env, self.high, self.low)
-    carry = rollout.start(hl, key, num_envs=cfg.eval_envs, deterministic=True)
-    n_blocks = math.ceil(cfg.env.time_limit / cfg.k)
-    _, blocks = rollout.run(hl, ll, carry, n_blocks, deterministic=True, restart=False)
+    carry = self.eval_rollout.start(hl, key, cfg.eval_envs, deterministic=True)
+    _, blocks = self.eval_rollout.run(hl, ll, carry, cfg.eval_blocks, deterministic=True,
+                                      restart=False)
     s = blocks.ll
     ran = s.valid[:, 0]
     n_ran = jnp.maximum(jnp.sum(ran, axis=0), 1)
@@ -287,19 +292,21 @@ class Trainer:
                        success=jnp.any(s.success, axis=(0, 1)),
                        length=jnp.sum(s.valid, axis=(0, 1)),
                        x_reached=jnp.max(x, axis=(0, 1)),
-                       subgoal_counts=(jnp.sum(chosen, axis=0) if cfg.hierarchical
+                       subgoal_counts=(jnp.sum(chosen, axis=0) if self.actor.spec.hierarchical
                                        else jnp.zeros_like(chosen[0])),
                        guide_per_block=jnp.sum(s.guide_reward, axis=(0, 1)) / n_ran)
 
 
 def make_train(cfg: TrainConfig) -> Trainer:
-  """Validates `cfg` and builds its trainer (envs compiled to MJX, layout pools drawn).
+  """Validates `cfg` (the env's config included, once) and builds its trainer: both envs
+  compiled to MJX with their layout pools drawn, the actor, both rollouts.
 
   Raises:
     ValueError: on an invalid config, with a one-line message.
   """
   cfg.validate()
-  env = make_env(cfg.body, layouts="train", config=cfg.env)
-  eval_env = make_env(cfg.body, layouts="eval", config=cfg.env)
-  return Trainer(cfg=cfg, env=env, eval_env=eval_env, high=HighLevel(cfg),
-                 low=LowLevel(cfg, env.action_size))
+  walker = get_walker(cfg.body)
+  env, eval_env = (CorridorEnv(cfg.env, walker, pool) for pool in ("train", "eval"))
+  actor = make_actor(cfg, env.action_size)
+  return Trainer(cfg=cfg, actor=actor, rollout=Rollout(env, actor, cfg.guide_metric),
+                 eval_rollout=Rollout(eval_env, actor, cfg.guide_metric))
