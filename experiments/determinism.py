@@ -20,7 +20,7 @@ import time
 
 import numpy as np
 
-from hrljax.run import checkpoint, loop, metrics
+from hrljax.run import checkpoint, metrics, rundir
 from hrljax.run.errors import ArgumentParser, UserError, cli
 
 TIMING_KEYS = ("seconds", "steps_per_sec", "population_steps_per_sec")
@@ -34,7 +34,7 @@ RECORD_KEYS = ("kind", "update", "env_steps", "member")
 
 def _leaves(run_dir: str) -> dict[str, np.ndarray]:
   """Every leaf of the run's newest checkpoint, by its path."""
-  return checkpoint.leaves(os.path.join(run_dir, loop.CHECKPOINT_DIR))
+  return checkpoint.leaves(os.path.join(run_dir, rundir.CHECKPOINT_DIR))
 
 
 def _gaps(a: np.ndarray, b: np.ndarray) -> tuple[bool, float, float]:
@@ -118,7 +118,7 @@ def main(argv: list[str]) -> int:
     if done.returncode:
       raise UserError(f"training {run} failed (exit status {done.returncode})")
   report = {"runs": runs, "flags": flags, **compare(*runs)}
-  with open(os.path.join(runs[0], loop.SUMMARY_FILE)) as f:
+  with open(os.path.join(runs[0], rundir.SUMMARY_FILE)) as f:
     report["device"] = json.load(f)["device"]
   out = args.out or os.path.join(args.root, "report.json")
   os.makedirs(os.path.dirname(out) or ".", exist_ok=True)

@@ -28,7 +28,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from experiments.summarize import (at_least_everywhere, curve, first_reaching,  # noqa: E402
                                    source_of, within_half, write_markdown)
-from hrljax.run.loop import SUMMARY_FILE, load_config  # noqa: E402
+from hrljax.run.rundir import SUMMARY_FILE, load_config  # noqa: E402
 
 
 def _finished(root: str) -> set[str]:

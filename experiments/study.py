@@ -58,7 +58,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 from experiments.summarize import within_half, write_markdown  # noqa: E402
 from hrljax.run import metrics  # noqa: E402
 from hrljax.run.errors import ArgumentParser, UserError, check_writable_dir, cli  # noqa: E402
-from hrljax.run.loop import CHECKPOINT_DIR, CONFIG_FILE, SUMMARY_FILE, load_config  # noqa: E402
+from hrljax.run.rundir import CHECKPOINT_DIR, CONFIG_FILE, SUMMARY_FILE, load_config  # noqa: E402
 
 ENTRIES = {"train": "hrljax.train", "transfer": "hrljax.transfer"}
 """The entry point of each kind of arm: its module (run as `python -m`)."""

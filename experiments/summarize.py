@@ -23,7 +23,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from hrljax.run import configio, metrics, source  # noqa: E402
-from hrljax.run.loop import SUMMARY_FILE, load_config  # noqa: E402
+from hrljax.run.rundir import SUMMARY_FILE, load_config  # noqa: E402
 
 
 def curve(run_dir: str) -> list[tuple[int, float, float]]:

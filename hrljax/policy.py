@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import sys
 
 import jax
 
@@ -23,10 +22,8 @@ from hrljax.envs.corridor import Obs
 from hrljax.hrl.acting import BlockClock, make_actor
 from hrljax.hrl.agent import LevelParams
 from hrljax.hrl.config import TrainConfig
-from hrljax.hrl.trainer import make_train
-from hrljax.run import checkpoint
 from hrljax.run.errors import UserError
-from hrljax.run.loop import CHECKPOINT_DIR, load_config
+from hrljax.run.rundir import load_population
 
 
 @dataclasses.dataclass(frozen=True)
@@ -71,28 +68,6 @@ def _act(cfg: TrainConfig, action_size: int, deterministic: bool, hl: LevelParam
          ll: LevelParams, obs: Obs, key: jax.Array,
          clock: BlockClock) -> tuple[jax.Array, BlockClock]:
   return make_actor(cfg, action_size).act(hl, ll, obs, clock, key, deterministic)
-
-
-def load_population(run_dir: str) -> tuple[TrainConfig, checkpoint.Checkpoint, int]:
-  """The config, newest readable checkpoint (every member, (P, ...) leaves; a warning line on
-  stderr for each newer one that is unreadable) and the body's action size of a run directory.
-
-  Raises:
-    UserError: when `run_dir` is not a run directory or holds no readable checkpoint.
-  """
-  cfg = load_config(run_dir)
-  trainer = make_train(cfg)
-  ckpt_dir = f"{run_dir}/{CHECKPOINT_DIR}"
-  try:
-    saved, unreadable = checkpoint.restore_newest(
-        ckpt_dir, checkpoint.like(trainer, cfg.population_size))
-  except FileNotFoundError as e:
-    raise UserError(f"{run_dir} holds no checkpoint yet") from e
-  except (checkpoint.Unreadable, ValueError) as e:
-    raise UserError(f"cannot read the checkpoint of {run_dir}: {e}") from e
-  for _, why in unreadable:
-    print(f"warning: checkpoint {why}; using update {int(saved.update)}", file=sys.stderr)
-  return cfg, saved, trainer.env.action_size
 
 
 def load_policy(run_dir: str, deterministic: bool = True, member: int = 0) -> Policy:

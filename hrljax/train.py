@@ -16,8 +16,7 @@ import tyro
 
 from hrljax.envs import ARENAS, make_config
 from hrljax.hrl.config import TrainConfig
-from hrljax.run import loop
-from hrljax.run import cache
+from hrljax.run import cache, loop, rundir
 from hrljax.run.errors import ArgumentParser, UserError, cli, parse_flags
 
 
@@ -92,7 +91,7 @@ def main(argv: list[str]) -> int:
   cache.enable()
   args = parse(argv, machine_defaults(preparse_arena(argv)))
   cfg = args.config
-  summary = loop.train(cfg, args.run or loop.default_run_dir(cfg),
+  summary = loop.train(cfg, args.run or rundir.default_run_dir(cfg),
                        time_budget_s=args.time_budget_s)
   return 0 if summary else 1
 

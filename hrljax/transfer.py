@@ -14,8 +14,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import glob
-import os
 import sys
 
 import jax
@@ -23,8 +21,7 @@ import jax
 from hrljax.envs import BODIES
 from hrljax.hrl.config import AGENTS, TrainConfig
 from hrljax.hrl import population
-from hrljax.policy import load_population
-from hrljax.run import cache, configio, loop
+from hrljax.run import cache, configio, loop, rundir
 from hrljax.run.errors import ArgumentParser, UserError, cli
 from hrljax.run.source import Source
 from hrljax.train import parse
@@ -35,29 +32,6 @@ LL_MODES = ("fresh", "finetune")
 MUST_MATCH = ("env", "k", "net.conv_features", "net.conv_patches", "net.hl_hidden")
 """Fields a transferred HL needs unchanged: the arena, control step and every env setting
 (the HL's inputs and the task), the subgoal period, and the HL network's shape."""
-
-
-def find_source(body: str, agent: str, root: str = "runs") -> str:
-  """The newest run directory under `root` of `agent` on `body` holding a checkpoint.
-
-  Raises:
-    UserError: when there is none, saying which `make train` command makes one.
-  """
-  runs = []
-  for config_path in glob.glob(os.path.join(root, "*", loop.CONFIG_FILE)):
-    run_dir = os.path.dirname(config_path)
-    try:
-      cfg = loop.load_config(run_dir)
-    except UserError:
-      continue
-    ckpts = os.path.join(run_dir, loop.CHECKPOINT_DIR)
-    if cfg.body == body and cfg.agent == agent and os.path.isdir(ckpts) and os.listdir(ckpts):
-      runs.append((os.path.getmtime(ckpts), run_dir))
-  if not runs:
-    extra = "" if agent == "hrl" else f" AGENT={agent}"
-    raise UserError(f"no {agent} run of {body} under {root}/; make one with "
-                    f"`make train BODY={body}{extra}` or give CKPT=<run dir>")
-  return max(runs)[1]
 
 
 def _get(cfg, dotted: str):
@@ -136,8 +110,8 @@ def plan(argv: list[str]):
   if known.ll is not None and known.ll not in LL_MODES:
     raise UserError(f"unknown LL mode {known.ll!r}; valid: {', '.join(LL_MODES)}")
   agent = _requested_agent(rest)
-  src_dir = known.ckpt or find_source(known.src, agent)
-  src = loop.load_config(src_dir)
+  src_dir = known.ckpt or rundir.newest_run(known.src, agent)
+  src = rundir.load_config(src_dir)
   if src.body != known.src:
     raise UserError(f"{src_dir} is a run of {src.body}, not of SRC={known.src}")
   if src.agent != agent:
@@ -159,8 +133,8 @@ def plan(argv: list[str]):
   if dst.agent != src.agent:
     raise UserError(f"the transfer's agent {dst.agent} differs from the source's {src.agent}")
   tag = f"from-{known.src}-hl-{known.hl}-ll-{ll_mode}" if hierarchical else f"from-{known.src}"
-  run_dir = args.run or loop.default_run_dir(dst, tag=tag)
-  loop.check_run_dir(run_dir, dst)
+  run_dir = args.run or rundir.default_run_dir(dst, tag=tag)
+  rundir.check_run_dir(run_dir, dst)
   j = known.src_member
   if j is not None and not 0 <= j < src.population_size:
     raise UserError(f"--src-member {j}: the source {src_dir} has members 0-"
@@ -186,7 +160,7 @@ def main(argv: list[str]) -> int:
     return 0
   cache.enable()
   src_dir, src, dst, hl_mode, ll_mode, run_dir, budget, src_member = plan(argv)
-  _, saved, _ = load_population(src_dir)
+  _, saved, _ = rundir.load_population(src_dir)
   size = dst.population_size
   hl = source_params(saved.hl.params, src_member, size) if saved.hl is not None else None
   ll = None

@@ -12,7 +12,7 @@ import pytest
 from experiments import study
 from hrljax import render, train, transfer
 from hrljax.bench import cli as bench
-from hrljax.run import configio, loop
+from hrljax.run import configio, rundir
 from hrljax.run.errors import cli
 
 from tests.run.conftest import tiny_config
@@ -95,8 +95,8 @@ MAINS = {"train": lambda argv: cli(train.main, argv),
 
 def _fake_run(path: str, cfg) -> str:
   """A run directory with a config and an (empty) checkpoint folder."""
-  os.makedirs(os.path.join(path, loop.CHECKPOINT_DIR, "1"))
-  configio.save(cfg, os.path.join(path, loop.CONFIG_FILE))
+  os.makedirs(os.path.join(path, rundir.CHECKPOINT_DIR, "1"))
+  configio.save(cfg, os.path.join(path, rundir.CONFIG_FILE))
   return path
 
 
@@ -110,7 +110,7 @@ def world(tmp_path, monkeypatch) -> dict[str, str]:
   (tmp_path / "notes" / "todo.txt").write_text("mine")
   broken = tmp_path / "broken"
   broken.mkdir()
-  (broken / loop.CONFIG_FILE).write_text("{not json")
+  (broken / rundir.CONFIG_FILE).write_text("{not json")
   return {"file": str(tmp_path / "a-file"), "notes": str(tmp_path / "notes"),
           "broken": str(broken), "new": str(tmp_path / "nowhere"),
           "run": _fake_run(str(tmp_path / "run"), tiny_config()),

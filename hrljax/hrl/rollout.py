@@ -17,7 +17,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from hrljax.envs.corridor import CorridorEnv, State
-from hrljax.hrl import guiding
+from hrljax.hrl import guiding, networks
 from hrljax.hrl.acting import Actor, Decision
 from hrljax.hrl.agent import LevelParams
 from hrljax.hrl.config import GuideMetric

@@ -1,17 +1,6 @@
 """The training loop of `make train` and `make transfer`: a run directory around the pure,
 jitted `Population.update` (one or several seeds), with evaluation on held-out layouts,
-checkpoints, metrics and plots.
-
-Run directory:
-  .lock                 held (flock) by the one process training there
-  config.json           the full `TrainConfig`
-  source.json           (transfer only) where the initial parameters came from
-  checkpoints/<update>/ orbax checkpoints (the newest `checkpoint.KEEP`)
-  metrics.jsonl         one record per member and update ('train') and per member and
-                        evaluation ('eval'), each with its `member` index
-  tensorboard/          the same scalars for TensorBoard, one folder per member
-  learning_curve.png    return and success against env steps (members and their mean)
-  summary.json          the final evaluation per member and over the population, throughput
+checkpoints, metrics and plots (the run directory's layout: `hrljax.run.rundir`).
 
 Faults it survives: a kill at any point (the next call resumes from the newest complete
 checkpoint, dropping the metrics past it); SIGTERM or SIGINT (a checkpoint at the next update
@@ -39,112 +28,12 @@ from hrljax.hrl.agent import LevelParams
 from hrljax.hrl.config import TrainConfig
 from hrljax.hrl.population import Population
 from hrljax.hrl.trainer import Trainer, TrainState, make_train
-from hrljax.run import checkpoint, configio, lock, metrics, plots
-from hrljax.run.errors import RunFailed, UserError, check_writable_dir
-from hrljax.run.source import SOURCE_FILE, Source
-
-CONFIG_FILE = "config.json"
-SUMMARY_FILE = "summary.json"
-CHECKPOINT_DIR = "checkpoints"
-
-RESUMABLE_CHANGES = ("total_steps", "eval_every")
-"""Config fields a resumed run may change: to train longer, or to evaluate more or less often.
-The traced functions read neither, and evaluation draws its own keys, so no training step
-changes (`checkpoint_every` is not one of them: saving restarts the episodes)."""
+from hrljax.run import checkpoint, lock, metrics, plots, rundir
+from hrljax.run.errors import RunFailed, UserError
+from hrljax.run.source import Source
 
 MAX_SKIPPED_UPDATES = 5
 """Updates in a row with a skipped level update (`Metrics.skipped_updates`) that stop a run."""
-
-
-def default_run_dir(cfg: TrainConfig, root: str = "runs", tag: str = "") -> str:
-  """`runs/<agent>-<body>[-<tag>]-<YYYYmmdd-HHMMSS>`."""
-  stamp = time.strftime("%Y%m%d-%H%M%S")
-  parts = [cfg.agent, cfg.body] + ([tag] if tag else []) + [stamp]
-  return os.path.join(root, "-".join(parts))
-
-
-def load_config(run_dir: str) -> TrainConfig:
-  """The config of an existing run, checked as the command line checks it (every field's
-  type, choice and range).
-
-  Raises:
-    UserError: when `run_dir` is not a run directory or its config is unreadable or invalid,
-      naming the file and the field.
-  """
-  path = os.path.join(run_dir, CONFIG_FILE)
-  if not os.path.isfile(path):
-    raise UserError(f"{run_dir} is not a run directory (no {CONFIG_FILE})")
-  try:
-    return configio.load_valid(TrainConfig, path)
-  except ValueError as e:
-    raise UserError(str(e)) from e
-
-
-def _entries(run_dir: str) -> list[str]:
-  """What `run_dir` holds besides its lock and files left half-written (`*.tmp`)."""
-  if not os.path.isdir(run_dir):
-    return []
-  return [n for n in os.listdir(run_dir) if n != lock.LOCK_FILE and not n.endswith(".tmp")]
-
-
-def check_run_dir(run_dir: str, cfg: TrainConfig) -> bool:
-  """Refuses, before anything is written, a `run_dir` that cannot take this run.
-
-  Returns:
-    Whether it holds this run already (which then resumes).
-
-  Raises:
-    UserError: when `run_dir` is a file or cannot be written, holds something that is not a
-      run, holds a run of another config (naming the differing fields), or a run that cannot
-      resume.
-  """
-  check_writable_dir(run_dir, "the run directory")
-  if not _entries(run_dir):
-    return False
-  old = load_config(run_dir)
-  diff = configio.differences(old, cfg, ignore=RESUMABLE_CHANGES)
-  if diff:
-    raise UserError(f"{run_dir} holds a run with a different config ({', '.join(diff)}); "
-                    f"give a new RUN= or the same settings to resume")
-  _check_resumable(run_dir)
-  return True
-
-
-def _make_dir(run_dir: str) -> None:
-  """Creates `run_dir` (and its parents) unless it exists; UserError when it cannot."""
-  try:
-    os.makedirs(run_dir, exist_ok=True)
-  except OSError as e:
-    raise UserError(f"cannot create the run directory {run_dir}: {e.strerror or e}") from e
-
-
-def prepare_run_dir(run_dir: str, cfg: TrainConfig, source: Source | None = None) -> bool:
-  """Creates a new run directory or checks an existing one against `cfg` (`check_run_dir`),
-  then writes the config (and, for a new run, the source).
-
-  Returns:
-    Whether the run resumes (the directory already held this run).
-
-  Raises:
-    UserError: as `check_run_dir`, or when the directory cannot be created.
-  """
-  resumed = check_run_dir(run_dir, cfg)
-  _make_dir(run_dir)
-  configio.save(cfg, os.path.join(run_dir, CONFIG_FILE))
-  if source is not None and not resumed:
-    configio.save(source, os.path.join(run_dir, SOURCE_FILE))
-  return resumed
-
-
-def _check_resumable(run_dir: str) -> None:
-  """Refuses a run that has trained (metrics past update 0) but has no checkpoint left, e.g.
-  one copied without its checkpoints, before anything in it is written."""
-  if checkpoint.latest_update(os.path.join(run_dir, CHECKPOINT_DIR)) is not None:
-    return
-  done = max((r["update"] for r in metrics.read(run_dir)), default=0)
-  if done > 0:
-    raise UserError(f"{run_dir} has metrics up to update {done} but no checkpoint to resume "
-                    f"from; give a new RUN= (or delete that folder to start it over)")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -170,10 +59,10 @@ def _compiled(cfg: TrainConfig) -> Compiled:
 
 def compiled(cfg: TrainConfig) -> Compiled:
   """The trainer and jitted population functions of `cfg`, shared by every run in this process
-  whose config differs at most in `RESUMABLE_CHANGES` and in the members' seeds (which the
+  whose config differs at most in `rundir.RESUMABLE_CHANGES` and in the members' seeds (which the
   traced functions never read: the keys are their arguments), not in how many there are."""
   key = dataclasses.replace(cfg, seed=0, seeds=tuple(range(cfg.population_size)),
-                            **{f: getattr(TrainConfig, f) for f in RESUMABLE_CHANGES})
+                            **{f: getattr(TrainConfig, f) for f in rundir.RESUMABLE_CHANGES})
   return _compiled(key)
 
 
@@ -248,7 +137,7 @@ def _finished_summary(run_dir: str, cfg: TrainConfig,
                       saved_update: int | None) -> dict[str, Any] | None:
   """The summary of a run whose newest checkpoint is already at `cfg.num_updates`, else None
   (so that asking again for a finished run leaves its summary, curve and metrics as they are)."""
-  path = os.path.join(run_dir, SUMMARY_FILE)
+  path = os.path.join(run_dir, rundir.SUMMARY_FILE)
   if saved_update is None or saved_update < cfg.num_updates or not os.path.isfile(path):
     return None
   with open(path) as f:
@@ -344,10 +233,10 @@ def _check_skips(run_dir: str, ckpt_dir: str, u: int, skips: int) -> None:
 
 
 def _write_summary(run_dir: str, summary: dict[str, Any]) -> None:
-  tmp = os.path.join(run_dir, SUMMARY_FILE + ".tmp")
+  tmp = os.path.join(run_dir, rundir.SUMMARY_FILE + ".tmp")
   with open(tmp, "w") as f:
     json.dump(summary, f, indent=2)
-  os.replace(tmp, os.path.join(run_dir, SUMMARY_FILE))
+  os.replace(tmp, os.path.join(run_dir, rundir.SUMMARY_FILE))
 
 
 def train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None = None,
@@ -376,7 +265,7 @@ def train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None = None,
   Raises:
     ValueError: on an invalid `cfg` (validated here, where every run enters: the command line,
       a transfer, a study and a library call alike), before anything is written.
-    UserError: on a directory that cannot take the run (`check_run_dir`), one another process
+    UserError: on a directory that cannot take the run (`rundir.check_run_dir`), one another process
       trains in, or a negative time budget, before anything is written.
     RunFailed: after `MAX_SKIPPED_UPDATES` non-finite updates in a row.
   """
@@ -384,18 +273,88 @@ def train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None = None,
   cfg.validate()
   if time_budget_s is not None and not time_budget_s >= 0:
     raise UserError(f"--time-budget-s must be >= 0, got {time_budget_s}")
-  check_run_dir(run_dir, cfg)
-  _make_dir(run_dir)
+  rundir.check_run_dir(run_dir, cfg)
+  rundir.make_dir(run_dir)
   with lock.hold(run_dir), _StopOnSignals() as stop:
     return _train(cfg, run_dir, hl, ll, source, time_budget_s, log, stop, t_start)
 
 
-def _train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None, ll: LevelParams | None,
-           source: Source | None, time_budget_s: float | None, log, stop: _StopOnSignals,
-           t_start: float) -> dict[str, Any]:
-  """`train` inside the run directory's lock."""
-  resumed = prepare_run_dir(run_dir, cfg, source)
-  ckpt_dir = os.path.join(run_dir, CHECKPOINT_DIR)
+class _Report:
+  """What a run records and shows while it trains: every update's metrics per member (JSONL and
+  TensorBoard) and the progress bar; every evaluation's records, learning curve and line; the
+  timings of the summary.
+
+  Attributes:
+    window: training-episode statistics since the last evaluation.
+    last_eval: each member's latest evaluation scalars ({} before the first).
+  """
+
+  def __init__(self, run_dir: str, cfg: TrainConfig, fns: Compiled, start: int):
+    self.run_dir, self.cfg, self.fns, self.start = run_dir, cfg, fns, start
+    size, per_update = cfg.population_size, cfg.steps_per_update
+    self.record = metrics.MetricsLog(run_dir, start, size)
+    self.bar = metrics.Progress(cfg.num_updates * per_update, start * per_update,
+                                f"{cfg.agent}-{cfg.body}" + (f" x{size}" if size > 1 else ""))
+    self.eval_keys = member_keys(cfg.member_seeds, EVAL_KEY_OFFSET)
+    self.window, self.last_eval = _Window(size), [{} for _ in range(size)]
+    self.shown = {"ret": float("nan"), "succ": float("nan")}
+    self.train_time, self.first_call = 0.0, None
+
+  def evaluate(self, state: TrainState, u: int) -> None:
+    """Evaluates every member at update `u`: records, the curve, one line; a new window."""
+    cfg, size, per_update = self.cfg, self.cfg.population_size, self.cfg.steps_per_update
+    hl = state.hl.params if state.hl is not None else None
+    keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(self.eval_keys, u)
+    ev = jax.device_get(self.fns.evaluate(hl, state.ll.params, keys))
+    scalars = [_eval_scalars(ev, i) for i in range(size)]
+    for i, sc in enumerate(scalars):
+      self.record.write("eval", u, u * per_update, sc, member=i)
+    plots.learning_curve(self.run_dir,
+                         f"{cfg.agent} on {cfg.body} ({os.path.basename(self.run_dir)})")
+    succ = [sc["success"] for sc in scalars]
+    spread = "" if size == 1 else f" (members {100 * min(succ):.0f}-{100 * max(succ):.0f}%)"
+    self.bar.write(f"update {u}  env steps {u * per_update:,}  held-out return "
+                   f"{np.mean([sc['return'] for sc in scalars]):.1f}  success "
+                   f"{100 * np.mean(succ):.0f}%{spread}")
+    self.last_eval, self.window = scalars, _Window(size)
+
+  def update(self, u: int, m, dt: float) -> None:
+    """Records update `u`'s (P,) metrics `m`, which took `dt` seconds, and advances the bar."""
+    size, per_update = self.cfg.population_size, self.cfg.steps_per_update
+    if self.first_call is None:
+      self.first_call = dt
+    else:
+      self.train_time += dt
+    self.window.add(m)
+    speed = {"seconds": dt, "steps_per_sec": per_update / dt,
+             "population_steps_per_sec": size * per_update / dt}
+    for i in range(size):
+      scalars = {**metrics.flat_scalars(jax.tree.map(lambda x: x[i], m)),
+                 **self.window.scalars(i), **speed}
+      self.record.write("train", u, u * per_update, scalars, member=i)
+    ret, succ = self.window.mean()
+    if np.isfinite(ret):
+      self.shown = {"ret": ret, "succ": succ}
+    self.bar.advance(per_update, **self.shown, eval_succ=float(
+        np.mean([e.get("success", np.nan) for e in self.last_eval])))
+
+  def summary(self, u: int, wall: float) -> dict[str, Any]:
+    """The run's summary at update `u` after `wall` seconds (the first call's compile is timed
+    apart from the updates after it)."""
+    return _summary(self.run_dir, self.cfg, u, wall, max(u - self.start - 1, 0),
+                    self.train_time, self.first_call, self.last_eval)
+
+  def close(self) -> None:
+    self.bar.close()
+    self.record.close()
+
+
+def _resume(cfg: TrainConfig, run_dir: str, hl: LevelParams | None, ll: LevelParams | None,
+            source: Source | None, log) -> tuple[Compiled, TrainState] | dict[str, Any]:
+  """Prepares `run_dir` and the state to train from: a fresh one, or the newest checkpoint's;
+  or, for a run already complete, its summary."""
+  resumed = rundir.prepare_run_dir(run_dir, cfg, source)
+  ckpt_dir = os.path.join(run_dir, rundir.CHECKPOINT_DIR)
   saved_update = checkpoint.latest_update(ckpt_dir) if resumed else None
   finished = _finished_summary(run_dir, cfg, saved_update)
   if finished is not None:
@@ -404,67 +363,47 @@ def _train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None, ll: LevelPara
     return finished
   fns = compiled(cfg)
   state = _start_state(cfg, fns, ckpt_dir, saved_update is not None, hl, ll, log)
-  start = int(state.update)
-  size, per_update = cfg.population_size, cfg.steps_per_update
-  eval_keys = member_keys(cfg.member_seeds, EVAL_KEY_OFFSET)
+  size = cfg.population_size
   members = "" if size == 1 else f"{size} members (seeds {' '.join(map(str, cfg.member_seeds))}), "
   log(f"run {run_dir}: {cfg.agent} on {cfg.body}, {members}{cfg.num_envs} envs, "
-      f"{cfg.num_updates} updates of {per_update} env steps on {jax.devices()[0].device_kind}")
-  record = metrics.MetricsLog(run_dir, start, size)
-  bar = metrics.Progress(cfg.num_updates * per_update, start * per_update,
-                         f"{cfg.agent}-{cfg.body}" + (f" x{size}" if size > 1 else ""))
-  window, last_eval = _Window(size), [{} for _ in range(size)]
-  shown = {"ret": float("nan"), "succ": float("nan")}
-  train_time, first_call_end = 0.0, None
+      f"{cfg.num_updates} updates of {cfg.steps_per_update} env steps on "
+      f"{jax.devices()[0].device_kind}")
+  return fns, state
 
-  def run_eval(u: int) -> list[dict[str, float]]:
-    hl_p = state.hl.params if state.hl is not None else None
-    keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(eval_keys, u)
-    ev = jax.device_get(fns.evaluate(hl_p, state.ll.params, keys))
-    scalars = [_eval_scalars(ev, i) for i in range(size)]
-    for i, sc in enumerate(scalars):
-      record.write("eval", u, u * per_update, sc, member=i)
-    plots.learning_curve(run_dir, f"{cfg.agent} on {cfg.body} ({os.path.basename(run_dir)})")
-    succ = [sc["success"] for sc in scalars]
-    spread = "" if size == 1 else f" (members {100 * min(succ):.0f}-{100 * max(succ):.0f}%)"
-    bar.write(f"update {u}  env steps {u * per_update:,}  held-out return "
-              f"{np.mean([sc['return'] for sc in scalars]):.1f}  success "
-              f"{100 * np.mean(succ):.0f}%{spread}")
-    return scalars
 
-  u, skips = start, 0
+def _step(fns: Compiled, state: TrainState) -> tuple[TrainState, Any, float]:
+  """One jitted update of every member: the new state, its metrics on the host, seconds."""
+  t0 = time.time()
+  state, m = fns.update(state)
+  m = jax.device_get(m)
+  return state, m, time.time() - t0
+
+
+def _train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None, ll: LevelParams | None,
+           source: Source | None, time_budget_s: float | None, log, stop: _StopOnSignals,
+           t_start: float) -> dict[str, Any]:
+  """`train` inside the run directory's lock: resume, then step, report, evaluate and
+  checkpoint until the run is complete, its time budget is spent or a signal asks to stop."""
+  resumed = _resume(cfg, run_dir, hl, ll, source, log)
+  if isinstance(resumed, dict):
+    return resumed
+  fns, state = resumed
+  ckpt_dir = os.path.join(run_dir, rundir.CHECKPOINT_DIR)
+  u = int(state.update)
+  report, skips = _Report(run_dir, cfg, fns, u), 0
   try:
-    if start == 0:
-      last_eval = run_eval(0)
+    if u == 0:
+      report.evaluate(state, 0)
     while u < cfg.num_updates:
-      t0 = time.time()
-      state, m = fns.update(state)
-      m = jax.device_get(m)
-      dt = time.time() - t0
-      if first_call_end is None:
-        first_call_end = dt
-      else:
-        train_time += dt
+      state, m, dt = _step(fns, state)
       u += 1
       skips = skips + 1 if np.any(np.asarray(m.skipped_updates) > 0) else 0
-      window.add(m)
-      speed = {"seconds": dt, "steps_per_sec": per_update / dt,
-               "population_steps_per_sec": size * per_update / dt}
-      for i in range(size):
-        scalars = {**metrics.flat_scalars(jax.tree.map(lambda x: x[i], m)),
-                   **window.scalars(i), **speed}
-        record.write("train", u, u * per_update, scalars, member=i)
-      ret, succ = window.mean()
-      if np.isfinite(ret):
-        shown = {"ret": ret, "succ": succ}
-      bar.advance(per_update, **shown,
-                  eval_succ=float(np.mean([e.get("success", np.nan) for e in last_eval])))
+      report.update(u, m, dt)
       _check_skips(run_dir, ckpt_dir, u, skips)
       out_of_time = time_budget_s is not None and time.time() - t_start > time_budget_s
       last = u == cfg.num_updates or out_of_time or stop.by is not None
       if u % cfg.eval_every == 0 or (last and stop.by is None):
-        last_eval = run_eval(u)
-        window = _Window(size)
+        report.evaluate(state, u)
       if (u % cfg.checkpoint_every == 0 or last) and not skips:
         checkpoint.save(ckpt_dir, _checkpoint_of(state))
         state = fns.restart(state)
@@ -482,15 +421,17 @@ def _train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None, ll: LevelPara
         f"RUN={run_dir}")
     raise
   finally:
-    bar.close()
-    record.close()
-  summary = _summary(run_dir, cfg, u, time.time() - t_start, max(u - start - 1, 0), train_time,
-                     first_call_end, last_eval)
+    report.close()
+  summary = report.summary(u, time.time() - t_start)
   _write_summary(run_dir, summary)
-  if stop.by is not None:
-    return summary
-  fe = summary["final_eval"]
-  log(f"done: {u * per_update:,} env steps{' per member' if size > 1 else ''}; held-out return "
-      f"{fe.get('return', 0):.1f}, success {100 * fe.get('success', 0):.0f}%"
-      + ("" if size == 1 else " (mean over members)") + f"; curve {run_dir}/{plots.CURVE_FILE}")
+  if stop.by is None:
+    log(_done_line(run_dir, cfg, summary))
   return summary
+
+
+def _done_line(run_dir: str, cfg: TrainConfig, summary: dict[str, Any]) -> str:
+  """The line a finished run ends with: its env steps, final evaluation and curve."""
+  fe, many = summary["final_eval"], cfg.population_size > 1
+  return (f"done: {summary['env_steps']:,} env steps{' per member' if many else ''}; held-out "
+          f"return {fe.get('return', 0):.1f}, success {100 * fe.get('success', 0):.0f}%"
+          + (" (mean over members)" if many else "") + f"; curve {run_dir}/{plots.CURVE_FILE}")

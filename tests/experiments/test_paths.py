@@ -22,7 +22,7 @@ from hrljax.envs.arena import make_layouts
 from hrljax.hrl.guiding import SUBGOAL_DIRECTIONS
 from hrljax.hrl.rollout import Carry
 from hrljax.policy import Policy, load_policy
-from hrljax.run import loop
+from hrljax.run import loop, rundir
 from hrljax.run.errors import cli
 from tests.run.conftest import POPULATION_SEEDS as SEEDS
 from tests.run.conftest import tiny_config
@@ -172,7 +172,7 @@ def test_bad_input_is_one_line_and_exit_2(run_dir, tmp_path, capsys):
   assert "is not a run directory" in _error([str(tmp_path)], capsys)
   empty = tmp_path / "no-checkpoint"
   empty.mkdir()
-  shutil.copy(os.path.join(run_dir, loop.CONFIG_FILE), empty)
+  shutil.copy(os.path.join(run_dir, rundir.CONFIG_FILE), empty)
   assert "holds no checkpoint yet" in _error([str(empty)], capsys)
   assert "member 2 does not exist" in _error([run_dir, "--member", "2"], capsys)
   assert "--episodes must be at least 1" in _error([run_dir, "--episodes", "0"], capsys)

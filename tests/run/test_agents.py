@@ -15,7 +15,7 @@ from hrljax import transfer
 from hrljax.envs import make_env
 from hrljax.hrl.trainer import make_train
 from hrljax.policy import load_policy
-from hrljax.run import loop
+from hrljax.run import loop, rundir, source
 from hrljax.run.errors import cli
 
 from tests.run.conftest import tiny_config
@@ -37,7 +37,7 @@ def first_obs():
 
 
 def test_flat_run_trains_loads_and_acts(flat_run, first_obs):
-  summary = json.load(open(os.path.join(flat_run, loop.SUMMARY_FILE)))
+  summary = json.load(open(os.path.join(flat_run, rundir.SUMMARY_FILE)))
   assert summary["env_steps"] == 160 and summary["complete"]
   policy = load_policy(flat_run)
   assert policy.hl_params is None and policy.config.ll_reward == "task"
@@ -75,7 +75,7 @@ def test_flat_run_finetunes_on_the_damaged_ball(flat_run, tmp_path):
   argv = ["--src", "ball", "--dst", "damaged-ball", "--agent", "flat", "--ckpt", flat_run,
           "--run", run_dir]
   assert cli(transfer.main, argv) == 0
-  info = json.load(open(os.path.join(run_dir, loop.SOURCE_FILE)))
+  info = json.load(open(os.path.join(run_dir, source.SOURCE_FILE)))
   assert info["ll"] == "finetune" and info["hl"] is None
   src, dst = load_policy(flat_run), load_policy(run_dir)
   assert dst.config.body == "damaged-ball" and dst.hl_params is None

@@ -8,7 +8,7 @@ import pytest
 
 from hrljax.envs import make_config
 from hrljax.hrl.config import NetConfig, TrainConfig
-from hrljax.run import configio, loop, source
+from hrljax.run import configio, rundir, source
 from hrljax.run.errors import UserError
 from hrljax.run.source import SOURCE_FILE, Source
 
@@ -96,7 +96,7 @@ def test_a_bad_config_file_is_one_line_naming_the_field(tmp_path, dotted, value,
   type), whether a run resumes from it or is read by transfer, render and load_policy."""
   run = _run_with(tmp_path, dotted, value)
   with pytest.raises(UserError) as e:
-    loop.load_config(run)
+    rundir.load_config(run)
   text = str(e.value)
   assert text.startswith(f"cannot read {run}/config.json: ") and message in text, text
   assert "\n" not in text

@@ -16,7 +16,7 @@ import pytest
 
 from experiments import determinism
 from hrljax import load_policy, train
-from hrljax.run import checkpoint, loop, metrics
+from hrljax.run import checkpoint, loop, metrics, rundir
 from hrljax.run.errors import cli
 
 from tests.hrl.test_nonfinite import poisoned
@@ -107,7 +107,7 @@ def _wait_for(path: str, proc: subprocess.Popen, timeout: float = 300) -> None:
 
 
 def _leaves(run_dir: str, update: int | None = None) -> dict[str, np.ndarray]:
-  return checkpoint.leaves(os.path.join(run_dir, loop.CHECKPOINT_DIR), update)
+  return checkpoint.leaves(os.path.join(run_dir, rundir.CHECKPOINT_DIR), update)
 
 
 def _assert_same(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> None:
@@ -117,7 +117,7 @@ def _assert_same(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> None:
 
 
 def _latest(run_dir: str) -> int | None:
-  return checkpoint.latest_update(os.path.join(run_dir, loop.CHECKPOINT_DIR))
+  return checkpoint.latest_update(os.path.join(run_dir, rundir.CHECKPOINT_DIR))
 
 
 def _train_updates(run_dir: str) -> list[int]:
@@ -173,7 +173,7 @@ def _second_process(run: str) -> tuple[int, str, float]:
 
 def _outcome(proc: subprocess.Popen, run: str, second=None) -> Faulted:
   rc, out = _ended(proc)
-  ckpts = tuple(sorted(os.listdir(os.path.join(run, loop.CHECKPOINT_DIR))))
+  ckpts = tuple(sorted(os.listdir(os.path.join(run, rundir.CHECKPOINT_DIR))))
   text = open(os.path.join(run, metrics.METRICS_FILE)).read()
   snapshot = shutil.copytree(run, run + "-as-left")
   return Faulted(run, snapshot, rc, out, ckpts, text, second)
@@ -311,7 +311,7 @@ def _damage(folder: str, how: str) -> None:
 def _unfinished_copy(reference_run: str, path: str) -> str:
   """A copy of the reference as if killed before its summary was written."""
   shutil.copytree(reference_run, path)
-  os.remove(os.path.join(path, loop.SUMMARY_FILE))
+  os.remove(os.path.join(path, rundir.SUMMARY_FILE))
   return path
 
 
@@ -321,7 +321,7 @@ def test_a_damaged_newest_checkpoint_falls_back_to_the_previous_one(tmp_path, re
   the previous one, ending bitwise as the reference; load_policy warns and uses the previous.
   With every checkpoint damaged: a one-line error naming the folder, no traceback."""
   run = _unfinished_copy(reference_run, str(tmp_path / "run"))
-  ckpts = os.path.join(run, loop.CHECKPOINT_DIR)
+  ckpts = os.path.join(run, rundir.CHECKPOINT_DIR)
   _damage(os.path.join(ckpts, str(LAST)), "truncate")
   assert load_policy(run).update == LAST - 1
   err = capsys.readouterr().err.splitlines()
@@ -335,13 +335,13 @@ def test_a_damaged_newest_checkpoint_falls_back_to_the_previous_one(tmp_path, re
 
   ruined = _unfinished_copy(reference_run, str(tmp_path / "ruined"))
   for step, how in ((LAST - 2, "truncate"), (LAST - 1, "zeros"), (LAST, "metadata")):
-    _damage(os.path.join(ruined, loop.CHECKPOINT_DIR, str(step)), how)
+    _damage(os.path.join(ruined, rundir.CHECKPOINT_DIR, str(step)), how)
   capsys.readouterr()
   assert cli(train.main, tiny_flags(total_steps=STEPS, run=ruined)) == 2
   err = capsys.readouterr().err
   assert err.startswith(f"error: no readable checkpoint in {ruined}/checkpoints (3 tried; ")
   assert err.count("\n") == 1 and "Traceback" not in err
-  assert sorted(os.listdir(os.path.join(ruined, loop.CHECKPOINT_DIR))) == [
+  assert sorted(os.listdir(os.path.join(ruined, rundir.CHECKPOINT_DIR))) == [
       str(u) for u in range(LAST - 2, LAST + 1)]
 
 
@@ -379,7 +379,7 @@ def test_a_lock_or_config_left_half_written_does_not_block_a_new_run(tmp_path, n
   run = tmp_path / "run"
   run.mkdir()
   (run / (name + ".tmp" if name == "config.json" else name)).write_text("")
-  assert loop.check_run_dir(str(run), tiny_config()) is False
+  assert rundir.check_run_dir(str(run), tiny_config()) is False
 
 
 def test_a_second_signal_interrupts_at_once():

@@ -10,7 +10,7 @@ import pytest
 
 from hrljax.hrl import population
 from hrljax.hrl.trainer import make_train
-from hrljax.run import checkpoint, loop, metrics
+from hrljax.run import checkpoint, loop, metrics, rundir
 from hrljax.run.errors import UserError
 
 from tests.run.conftest import tiny_config
@@ -23,7 +23,7 @@ def _leaves_equal(a, b) -> bool:
 
 
 def _restore(run_dir, cfg):
-  return checkpoint.restore(os.path.join(run_dir, loop.CHECKPOINT_DIR),
+  return checkpoint.restore(os.path.join(run_dir, rundir.CHECKPOINT_DIR),
                             checkpoint.like(make_train(cfg), cfg.population_size))
 
 
@@ -31,7 +31,7 @@ def test_run_directory_holds_everything(source_run):
   for name in ("config.json", "metrics.jsonl", "learning_curve.png", "summary.json"):
     assert os.path.getsize(os.path.join(source_run, name)) > 0, name
   assert os.listdir(os.path.join(source_run, "tensorboard"))
-  assert checkpoint.latest_update(os.path.join(source_run, loop.CHECKPOINT_DIR)) == 2
+  assert checkpoint.latest_update(os.path.join(source_run, rundir.CHECKPOINT_DIR)) == 2
   records = metrics.read(source_run)
   assert [r["update"] for r in records if r["kind"] == "train"] == [1, 2]
   assert [r["update"] for r in records if r["kind"] == "eval"] == [0, 1, 2]
@@ -69,13 +69,13 @@ def test_resume_continues_exactly(tmp_path, source_run, seeds):
 
 def test_resume_refuses_another_config(source_run):
   with pytest.raises(UserError, match="seed"):
-    loop.prepare_run_dir(source_run, tiny_config(seed=5))
+    rundir.prepare_run_dir(source_run, tiny_config(seed=5))
 
 
 def test_refuses_a_directory_that_is_not_a_run(tmp_path):
   (tmp_path / "notes.txt").write_text("mine")
   with pytest.raises(UserError, match="not a run directory"):
-    loop.prepare_run_dir(str(tmp_path), tiny_config())
+    rundir.prepare_run_dir(str(tmp_path), tiny_config())
   assert (tmp_path / "notes.txt").read_text() == "mine"
 
 
@@ -102,7 +102,7 @@ def test_refuses_to_restart_a_run_whose_checkpoints_are_gone(tmp_path, source_ru
   trained over from update 0: the loop refuses before compiling, and its metrics and config
   (asked here for a longer run) stay as they were."""
   copy = str(tmp_path / "copied")
-  shutil.copytree(source_run, copy, ignore=shutil.ignore_patterns(loop.CHECKPOINT_DIR))
+  shutil.copytree(source_run, copy, ignore=shutil.ignore_patterns(rundir.CHECKPOINT_DIR))
   names = ("metrics.jsonl", "config.json")
   before = {n: open(os.path.join(copy, n)).read() for n in names}
   with pytest.raises(UserError, match="metrics up to update 2 but no checkpoint"):
@@ -123,7 +123,7 @@ def test_asking_again_for_a_finished_run_changes_nothing(tmp_path, source_run):
   assert summary == json.loads(before["summary.json"])
   assert summary["final_eval"] and summary["complete"]
   assert {n: open(os.path.join(copy, n), "rb").read() for n in names} == before
-  assert checkpoint.latest_update(os.path.join(copy, loop.CHECKPOINT_DIR)) == 2
+  assert checkpoint.latest_update(os.path.join(copy, rundir.CHECKPOINT_DIR)) == 2
 
 
 def test_population_run_directory(population_source):
@@ -135,7 +135,7 @@ def test_population_run_directory(population_source):
     assert [r["update"] for r in metrics.evals(records, i)] == [0, 1, 2]
   assert sorted(os.listdir(os.path.join(population_source, "tensorboard"))) == [
       "member-0", "member-1"]
-  summary = json.load(open(os.path.join(population_source, loop.SUMMARY_FILE)))
+  summary = json.load(open(os.path.join(population_source, rundir.SUMMARY_FILE)))
   assert summary["seeds"] == [0, 3] and summary["population_env_steps"] == 2 * 160
   finals = [metrics.evals(records, i)[-1] for i in range(2)]
   for row, last in zip(summary["members"], finals):

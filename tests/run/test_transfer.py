@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from hrljax import transfer
-from hrljax.hrl import guiding, networks, targets
+from hrljax.hrl import guiding, targets
 from hrljax.hrl.trainer import make_train
 from hrljax.policy import load_policy
-from hrljax.run import configio, loop
+from hrljax.run import configio, rundir, source
 from hrljax.run.errors import cli
 
 from tests.run.conftest import POPULATION_SEEDS, tiny_config
@@ -35,8 +35,8 @@ def _error(argv, capsys) -> str:
 
 def _fake_run(root, name, cfg) -> str:
   run_dir = os.path.join(root, name)
-  os.makedirs(os.path.join(run_dir, loop.CHECKPOINT_DIR, "1"))
-  configio.save(cfg, os.path.join(run_dir, loop.CONFIG_FILE))
+  os.makedirs(os.path.join(run_dir, rundir.CHECKPOINT_DIR, "1"))
+  configio.save(cfg, os.path.join(run_dir, rundir.CONFIG_FILE))
   return run_dir
 
 
@@ -55,7 +55,7 @@ def test_frozen_transfer_keeps_each_members_source_hl_bitwise(population_source,
     assert not _same(dst.ll_params.nets, src.ll_params.nets)
   other = load_policy(population_source, member=1)
   assert not _same(load_policy(run_dir, member=0).hl_params.nets, other.hl_params.nets)
-  info = json.load(open(os.path.join(run_dir, loop.SOURCE_FILE)))
+  info = json.load(open(os.path.join(run_dir, source.SOURCE_FILE)))
   assert info["source_run"] == population_source and info["hl"] == "frozen"
   assert info["ll"] == "finetune" and info["source_members"] == [0, 1]
 
@@ -70,7 +70,7 @@ def test_every_member_from_one_source_member(population_source, tmp_path):
   for i in range(2):
     dst = load_policy(run_dir, member=i)
     assert dst.seed == (5, 6)[i] and _same(dst.hl_params, src.hl_params)
-  assert json.load(open(os.path.join(run_dir, loop.SOURCE_FILE)))["source_members"] == [1, 1]
+  assert json.load(open(os.path.join(run_dir, source.SOURCE_FILE)))["source_members"] == [1, 1]
 
 
 def test_population_sizes_must_match(population_source, tmp_path, capsys):
@@ -127,7 +127,7 @@ def test_missing_or_unreadable_source(tmp_path, monkeypatch, capsys):
                                           str(tmp_path / "nowhere")], capsys)
   bad = tmp_path / "broken"
   bad.mkdir()
-  (bad / loop.CONFIG_FILE).write_text("{not json")
+  (bad / rundir.CONFIG_FILE).write_text("{not json")
   assert "cannot read" in _error(["--src", "ball", "--dst", "ant", "--ckpt", str(bad)], capsys)
 
 

@@ -1,0 +1,173 @@
+"""A run directory: its file names, reading one back, creating or checking one for a run, and
+finding the newest run of a body (a transfer's source).
+
+Layout (written by `hrljax.run.loop.train`):
+  .lock                 held (flock) by the one process training there
+  config.json           the full `TrainConfig`
+  source.json           (transfer only) where the initial parameters came from
+  checkpoints/<update>/ orbax checkpoints (the newest `checkpoint.KEEP`)
+  metrics.jsonl         one record per member and update ('train') and per member and
+                        evaluation ('eval'), each with its `member` index
+  tensorboard/          the same scalars for TensorBoard, one folder per member
+  learning_curve.png    return and success against env steps (members and their mean)
+  summary.json          the final evaluation per member and over the population, throughput
+"""
+
+from __future__ import annotations
+
+import glob
+import os
+import sys
+import time
+
+from hrljax.hrl.config import TrainConfig
+from hrljax.hrl.trainer import make_train
+from hrljax.run import checkpoint, configio, lock, metrics
+from hrljax.run.errors import UserError, check_writable_dir
+from hrljax.run.source import SOURCE_FILE, Source
+
+CONFIG_FILE = "config.json"
+SUMMARY_FILE = "summary.json"
+CHECKPOINT_DIR = "checkpoints"
+
+RESUMABLE_CHANGES = ("total_steps", "eval_every")
+"""Config fields a resumed run may change: to train longer, or to evaluate more or less often.
+The traced functions read neither, and evaluation draws its own keys, so no training step
+changes (`checkpoint_every` is not one of them: saving restarts the episodes)."""
+
+
+def default_run_dir(cfg: TrainConfig, root: str = "runs", tag: str = "") -> str:
+  """`runs/<agent>-<body>[-<tag>]-<YYYYmmdd-HHMMSS>`."""
+  stamp = time.strftime("%Y%m%d-%H%M%S")
+  parts = [cfg.agent, cfg.body] + ([tag] if tag else []) + [stamp]
+  return os.path.join(root, "-".join(parts))
+
+
+def load_config(run_dir: str) -> TrainConfig:
+  """The config of an existing run, checked as the command line checks it (every field's
+  type, choice and range).
+
+  Raises:
+    UserError: when `run_dir` is not a run directory or its config is unreadable or invalid,
+      naming the file and the field.
+  """
+  path = os.path.join(run_dir, CONFIG_FILE)
+  if not os.path.isfile(path):
+    raise UserError(f"{run_dir} is not a run directory (no {CONFIG_FILE})")
+  try:
+    return configio.load_valid(TrainConfig, path)
+  except ValueError as e:
+    raise UserError(str(e)) from e
+
+
+def _entries(run_dir: str) -> list[str]:
+  """What `run_dir` holds besides its lock and files left half-written (`*.tmp`)."""
+  if not os.path.isdir(run_dir):
+    return []
+  return [n for n in os.listdir(run_dir) if n != lock.LOCK_FILE and not n.endswith(".tmp")]
+
+
+def check_run_dir(run_dir: str, cfg: TrainConfig) -> bool:
+  """Refuses, before anything is written, a `run_dir` that cannot take this run.
+
+  Returns:
+    Whether it holds this run already (which then resumes).
+
+  Raises:
+    UserError: when `run_dir` is a file or cannot be written, holds something that is not a
+      run, holds a run of another config (naming the differing fields), or a run that cannot
+      resume.
+  """
+  check_writable_dir(run_dir, "the run directory")
+  if not _entries(run_dir):
+    return False
+  old = load_config(run_dir)
+  diff = configio.differences(old, cfg, ignore=RESUMABLE_CHANGES)
+  if diff:
+    raise UserError(f"{run_dir} holds a run with a different config ({', '.join(diff)}); "
+                    f"give a new RUN= or the same settings to resume")
+  _check_resumable(run_dir)
+  return True
+
+
+def make_dir(run_dir: str) -> None:
+  """Creates `run_dir` (and its parents) unless it exists; UserError when it cannot."""
+  try:
+    os.makedirs(run_dir, exist_ok=True)
+  except OSError as e:
+    raise UserError(f"cannot create the run directory {run_dir}: {e.strerror or e}") from e
+
+
+def prepare_run_dir(run_dir: str, cfg: TrainConfig, source: Source | None = None) -> bool:
+  """Creates a new run directory or checks an existing one against `cfg` (`check_run_dir`),
+  then writes the config (and, for a new run, the source).
+
+  Returns:
+    Whether the run resumes (the directory already held this run).
+
+  Raises:
+    UserError: as `check_run_dir`, or when the directory cannot be created.
+  """
+  resumed = check_run_dir(run_dir, cfg)
+  make_dir(run_dir)
+  configio.save(cfg, os.path.join(run_dir, CONFIG_FILE))
+  if source is not None and not resumed:
+    configio.save(source, os.path.join(run_dir, SOURCE_FILE))
+  return resumed
+
+
+def _check_resumable(run_dir: str) -> None:
+  """Refuses a run that has trained (metrics past update 0) but has no checkpoint left, e.g.
+  one copied without its checkpoints, before anything in it is written."""
+  if checkpoint.latest_update(os.path.join(run_dir, CHECKPOINT_DIR)) is not None:
+    return
+  done = max((r["update"] for r in metrics.read(run_dir)), default=0)
+  if done > 0:
+    raise UserError(f"{run_dir} has metrics up to update {done} but no checkpoint to resume "
+                    f"from; give a new RUN= (or delete that folder to start it over)")
+
+
+def newest_run(body: str, agent: str, root: str = "runs") -> str:
+  """The newest run directory under `root` of `agent` on `body` holding a checkpoint (the
+  default source of a transfer).
+
+  Raises:
+    UserError: when there is none, saying which `make train` command makes one.
+  """
+  runs = []
+  for config_path in glob.glob(os.path.join(root, "*", CONFIG_FILE)):
+    run_dir = os.path.dirname(config_path)
+    try:
+      cfg = load_config(run_dir)
+    except UserError:
+      continue
+    ckpts = os.path.join(run_dir, CHECKPOINT_DIR)
+    if cfg.body == body and cfg.agent == agent and os.path.isdir(ckpts) and os.listdir(ckpts):
+      runs.append((os.path.getmtime(ckpts), run_dir))
+  if not runs:
+    extra = "" if agent == "hrl" else f" AGENT={agent}"
+    raise UserError(f"no {agent} run of {body} under {root}/; make one with "
+                    f"`make train BODY={body}{extra}` or give CKPT=<run dir>")
+  return max(runs)[1]
+
+
+def load_population(run_dir: str) -> tuple[TrainConfig, checkpoint.Checkpoint, int]:
+  """The config, newest readable checkpoint (every member, (P, ...) leaves; a warning line on
+  stderr for each newer one that is unreadable) and the body's action size of a run directory.
+
+  Raises:
+    UserError: when `run_dir` is not a run directory or holds no readable checkpoint.
+  """
+  cfg = load_config(run_dir)
+  trainer = make_train(cfg)
+  ckpt_dir = os.path.join(run_dir, CHECKPOINT_DIR)
+  try:
+    saved, unreadable = checkpoint.restore_newest(
+        ckpt_dir, checkpoint.like(trainer, cfg.population_size))
+  except FileNotFoundError as e:
+    raise UserError(f"{run_dir} holds no checkpoint yet") from e
+  except (checkpoint.Unreadable, ValueError) as e:
+    raise UserError(f"cannot read the checkpoint of {run_dir}: {e}") from e
+  for _, why in unreadable:
+    print(f"warning: checkpoint {why}; using update {int(saved.update)}", file=sys.stderr)
+  return cfg, saved, trainer.env.action_size
