@@ -128,6 +128,36 @@ def fig7_metric() -> Study:
                tuple(Comparison(m, "projection") for m in METRICS[1:]), EVAL_25)
 
 
+BLOCK = ("--ll-discount-mode", "block")
+"""The LL's discount cut at every subgoal boundary: sources whose HL uses 5-7 directions."""
+
+FALL_REWARD = "-1.0"
+"""The LL's reward on falling in `transfer-ant-ll`: about eight blocks' guiding reward of an ant
+walking at 0.5 m/s along its subgoal."""
+
+
+def transfer_ant_ll() -> Study:
+  """Why the ant's LL under the ball's frozen HL stalls (issue: transfer that works): the LL's
+  discount and a cost of falling, each arm a fresh ant LL under a frozen ball HL."""
+  frozen = ("--hl", "frozen", "--ll", "fresh")
+  arms = (_train("source", "ball", BALL), _train("source-block", "ball", BALL, *BLOCK),
+          _train("scratch", "ant", ANT_DESTINATION),
+          _transfer("frozen", "source", "ball", "ant", ANT_DESTINATION, *frozen),
+          _transfer("frozen-block", "source-block", "ball", "ant", ANT_DESTINATION, *frozen,
+                    *BLOCK),
+          _transfer("frozen-block-fall", "source-block", "ball", "ant", ANT_DESTINATION,
+                    *frozen, *BLOCK, "--ll-fall-reward", FALL_REWARD),
+          _transfer("frozen-soft-fall", "source-block", "ball", "ant", ANT_DESTINATION,
+                    *frozen, *BLOCK, "--ll-boundary-discount", "0.5", "--ll-fall-reward",
+                    FALL_REWARD))
+  return Study("transfer-ant-ll",
+               "Ball -> ant with a frozen HL: the default mode; a block-mode source and LL "
+               "(the measured lunge-and-fall); the same with falling costing the LL; and a "
+               "soft boundary (gamma^L x 0.5 across subgoals) with that cost; each against "
+               "the ant from scratch.", arms,
+               tuple(Comparison(a.name, "scratch") for a in arms[3:]), EVAL_10)
+
+
 STUDIES = {s.name: s for s in (fig4_damaged_ball(), fig4_damaged_ant(), fig4_ball_to_ant(),
-                               fig3(), fig5_k(), fig7_metric())}
+                               fig3(), fig5_k(), fig7_metric(), transfer_ant_ll())}
 """Every study by name."""

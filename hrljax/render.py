@@ -39,7 +39,9 @@ from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 
 import hrljax
-from hrljax.envs import ARENAS, BODIES, CorridorEnv, EnvConfig, Obs, State, make_config, make_env
+from hrljax.envs import (ARENAS, BODIES, ArenaName, CorridorEnv, EnvConfig, Obs, State,
+                         make_config, make_env)
+from hrljax.envs.config import check_choices
 from hrljax.envs.minimap import map_origin, window_start
 from hrljax.hrl.guiding import SUBGOAL_DIRECTIONS
 from hrljax.run import cache
@@ -81,7 +83,7 @@ class RenderConfig:
   body: str | None = None
   run: str | None = None
   member: int = 0
-  arena: Literal["short", "full"] | None = None
+  arena: ArenaName | None = None
   seed: int = 0
   steps: int = 200
   out: str | None = None
@@ -106,10 +108,7 @@ class RenderConfig:
     if min(self.width, self.height) < 16 or self.width % 2 or self.height % 2:
       raise ValueError(f"width and height must be even and at least 16, got "
                        f"{self.width}x{self.height}")
-    if self.format not in ("mp4", "gif"):
-      raise ValueError(f"format must be mp4 or gif, got {self.format!r}")
-    if self.camera not in ("follow", "chase", "overhead"):
-      raise ValueError(f"camera must be follow, chase or overhead, got {self.camera!r}")
+    check_choices(self)
     if self.out is not None:
       try:
         check_writable_dir(self.out, "the output folder")

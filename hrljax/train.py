@@ -9,12 +9,12 @@ from __future__ import annotations
 
 import dataclasses
 import sys
-from typing import Annotated, Literal
+from typing import Annotated
 
 import jax
 import tyro
 
-from hrljax.envs import ARENAS, make_config
+from hrljax.envs import ARENAS, ArenaName, make_config
 from hrljax.hrl.config import TrainConfig
 from hrljax.run import cache, loop, rundir
 from hrljax.run.errors import ArgumentParser, UserError, cli, parse_flags
@@ -36,7 +36,7 @@ class TrainArgs:
 
   config: Annotated[TrainConfig, tyro.conf.arg(name="")]
   run: str | None = None
-  arena: Literal[tuple(ARENAS)] | None = None
+  arena: ArenaName | None = None
   time_budget_s: float | None = None
 
 

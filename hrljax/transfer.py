@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
+import typing
 
 import jax
 
@@ -23,11 +24,11 @@ from hrljax.hrl.config import AGENTS, TrainConfig
 from hrljax.hrl import population
 from hrljax.run import cache, configio, loop, rundir
 from hrljax.run.errors import ArgumentParser, UserError, cli
-from hrljax.run.source import Source
+from hrljax.run.source import HLMode, LLMode, Source
 from hrljax.train import parse
 
-HL_MODES = ("frozen", "finetune")
-LL_MODES = ("fresh", "finetune")
+HL_MODES: tuple[str, ...] = typing.get_args(HLMode)
+LL_MODES: tuple[str, ...] = typing.get_args(LLMode)
 
 MUST_MATCH = ("env", "k", "net.conv_features", "net.conv_patches", "net.hl_hidden")
 """Fields a transferred HL needs unchanged: the arena, control step and every env setting

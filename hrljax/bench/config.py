@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import dataclasses
+import typing
 from typing import Literal
 
-PARTS = ("floor", "a", "b", "c", "d")
+from hrljax.envs.config import ArenaName
+
+Part = Literal["floor", "a", "b", "c", "d"]
+PARTS: tuple[str, ...] = typing.get_args(Part)
 """What can be measured, in the order it runs: `floor` the bare walker on a flat floor, `a` the
 walls physics alone, `b` the full env step (rays, minimap), `c` our HRL training step, `d` Brax's
 PPO on the same env."""
@@ -118,8 +122,8 @@ class BenchConfig:
 
   body: str = "ball"
   num_envs: tuple[int, ...] | None = None
-  parts: tuple[Literal["floor", "a", "b", "c", "d"], ...] = PARTS
-  arena: Literal["short", "full"] | None = None
+  parts: tuple[Part, ...] = PARTS
+  arena: ArenaName | None = None
   steps: int | None = None
   reps: int | None = None
   brax_updates_per_epoch: int = 1

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from hrljax.envs.config import ARENAS, ArenaConfig, EnvConfig
+from hrljax.envs.config import ARENAS, ArenaConfig, ArenaName, EnvConfig
 from hrljax.envs.corridor import CorridorEnv, EnvInfo, Obs, State
 from hrljax.envs.walkers import WALKERS, get_walker
 
@@ -56,5 +56,5 @@ def make_env(body: str, layouts: str = "train", config: EnvConfig | None = None,
   return CorridorEnv(config, walker, layouts)
 
 
-__all__ = ["ARENAS", "ArenaConfig", "BODIES", "CorridorEnv", "EnvConfig", "EnvInfo", "Obs",
+__all__ = ["ARENAS", "ArenaConfig", "ArenaName", "BODIES", "CorridorEnv", "EnvConfig", "EnvInfo", "Obs",
            "State", "make_config", "make_env"]

@@ -115,7 +115,11 @@ class ArenaConfig:
 SHORT_ARENA = ArenaConfig(n_walls=3, course_length=20.0, train_pool_size=256, eval_pool_size=64)
 """Three walls on a 20 m course: for quick CPU runs."""
 
-ARENAS = {"full": ArenaConfig(), "short": SHORT_ARENA}
+ArenaName = Literal["full", "short"]
+"""The arena presets' names (`ARENAS`)."""
+
+ARENAS: dict[str, ArenaConfig] = {"full": ArenaConfig(), "short": SHORT_ARENA}
+assert tuple(ARENAS) == typing.get_args(ArenaName)
 
 
 @dataclasses.dataclass(frozen=True)

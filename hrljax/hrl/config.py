@@ -151,6 +151,12 @@ class TrainConfig:
     guide_metric: the guiding reward's quasi-metric (appendix D).
     ll_discount_mode: 'constant' (one ongoing task) or 'block' (gamma = 0 at each subgoal
       boundary: every subgoal an independent task).
+    ll_boundary_discount: in 'block' mode, the factor on the LL's gamma across a subgoal
+      boundary (the paper's time-varying discount): 0 cuts, 1 is 'constant', between them a
+      soft cut under which what follows the block still counts a little.
+    ll_fall_reward: added to the LL's reward on a step that ends its episode without success
+      (the ant falls; the ball never does); negative: falling costs the LL, which the cut
+      discount of 'block' mode otherwise makes free after the block.
     freeze_hl: do not update the HL (nor its observation normaliser).
     freeze_ll: do not update the LL (nor its observation normaliser).
     hl_warmup_steps: env steps at the start during which the HL is not updated: its nearly
@@ -175,6 +181,8 @@ class TrainConfig:
   blocks_per_rollout: int = 4
   guide_metric: GuideMetric = "projection"
   ll_discount_mode: LLDiscountMode = "constant"
+  ll_boundary_discount: float = 0.0
+  ll_fall_reward: float = 0.0
   freeze_hl: bool = False
   freeze_ll: bool = False
   hl_warmup_steps: int = 0
@@ -241,6 +249,11 @@ class TrainConfig:
     if len(set(self.member_seeds)) != len(self.member_seeds):
       raise ValueError(f"seeds repeat: {' '.join(map(str, self.seeds))}; members of one "
                        f"population need distinct seeds")
+    check_range("ll_boundary_discount", self.ll_boundary_discount, 0.0, 1.0)
+    check_range("ll_fall_reward", self.ll_fall_reward)
+    if self.ll_boundary_discount and self.ll_discount_mode != "block":
+      raise ValueError(f"ll_boundary_discount={self.ll_boundary_discount:g} acts in "
+                       f"ll_discount_mode 'block' only (got {self.ll_discount_mode!r})")
     if self.hl_warmup_steps < 0:
       raise ValueError(f"hl_warmup_steps must be >= 0, got {self.hl_warmup_steps}")
     for name in ("num_envs", "k", "blocks_per_rollout", "total_steps", "eval_envs",

@@ -1,8 +1,9 @@
 """From a rollout's blocks to each level's advantages and value targets.
 
 LL: one sample per LL step, rewarded by the guiding reward (or the task reward for the
-`hrl-noguide` and flat agents), discounted every step by gamma^L, or cut at every subgoal
-boundary in 'block' mode. HL: one sample per block, rewarded by the block's summed task reward
+`hrl-noguide` and flat agents) plus an optional reward on falling (an episode that terminates
+without reaching the goal), discounted every step by gamma^L; in 'block' mode the discount
+across every subgoal boundary is gamma^L times a boundary factor (0: cut). HL: one sample per block, rewarded by the block's summed task reward
 and discounted once per block by gamma^H. Both bootstrap on truncation (from the final
 observation's value) and never on termination.
 """
@@ -32,7 +33,8 @@ def ll_rewards(blocks: Block, reward: str) -> jax.Array:
 
 
 def ll_targets(blocks: Block, bootstrap: jax.Array, ppo: PPOConfig, reward: str,
-               discount_mode: str) -> tuple[jax.Array, jax.Array]:
+               discount_mode: str, boundary_discount: float = 0.0,
+               fall_reward: float = 0.0) -> tuple[jax.Array, jax.Array]:
   """LL advantages and value targets, [n_blocks * k, B] (time-major, blocks in order).
 
   Args:
@@ -40,11 +42,17 @@ def ll_targets(blocks: Block, bootstrap: jax.Array, ppo: PPOConfig, reward: str,
     bootstrap: (B,) b^L of the observation after the rollout, under the next subgoal.
     ppo: the LL's PPO settings (discount, lambda, reward scale).
     reward: 'guide' or 'task'.
-    discount_mode: 'constant' or 'block' (no discounting across subgoal boundaries).
+    discount_mode: 'constant' or 'block' (the discount across subgoal boundaries is
+      gamma^L * `boundary_discount`).
+    boundary_discount: in 'block' mode, the factor on gamma^L from a block's last step to the
+      next block's first: 0 cuts (every subgoal an independent task), 1 is 'constant'.
+    fall_reward: added to the reward of a step whose episode terminated without success (the
+      walker fell); negative makes falling cost the LL even where the discount is cut.
   """
   s = blocks.ll
   n, k, b = s.value.shape
-  r = ll_rewards(blocks, reward) * ppo.reward_scale
+  fell = (s.terminated & ~s.success).astype(jnp.float32)
+  r = (ll_rewards(blocks, reward) + fall_reward * fell) * ppo.reward_scale
   next_first = jnp.concatenate([s.value[1:, 0], bootstrap[None]], axis=0)
   last_next = jnp.where(s.truncated[:, -1], blocks.ll_value_end, next_first)
   v_tp1 = jnp.concatenate([s.value[:, 1:], last_next[:, None]], axis=1)
@@ -53,8 +61,9 @@ def ll_targets(blocks: Block, bootstrap: jax.Array, ppo: PPOConfig, reward: str,
   cont = 1.0 - ends
   if discount_mode == "block":
     last = (jnp.arange(k) == k - 1)[None, :, None]
-    discount = jnp.where(last, 0.0, discount)
-    cont = jnp.where(last, 0.0, cont)
+    discount = jnp.where(last, boundary_discount * discount, discount)
+    if not boundary_discount:
+      cont = jnp.where(last, 0.0, cont)
   flat = lambda x: x.reshape((n * k, b))
   return _gae_batch(flat(r), flat(s.value), flat(v_tp1), flat(discount), flat(cont),
                     ppo.gae_lambda)

@@ -12,6 +12,12 @@ from hrljax.run import configio
 
 SOURCE_FILE = "source.json"
 
+HLMode = Literal["frozen", "finetune"]
+"""How a transfer trains the source's HL: kept as it is, or trained further."""
+
+LLMode = Literal["fresh", "finetune"]
+"""How a transfer's LL starts: new parameters, or the source's (equal sizes only)."""
+
 
 @dataclasses.dataclass(frozen=True)
 class Source:
@@ -32,8 +38,8 @@ class Source:
   source_update: int
   src: str
   dst: str
-  hl: Literal["frozen", "finetune"] | None
-  ll: Literal["fresh", "finetune"]
+  hl: HLMode | None
+  ll: LLMode
   source_seeds: tuple[int, ...] = ()
   source_members: tuple[int, ...] = ()
 

@@ -102,9 +102,11 @@ def hl_reference(raw: Raw, gamma: float, lam: float, scale: float = 1.0):
   return adv, adv + raw.hl_value
 
 
-def ll_reference(raw: Raw, gamma: float, lam: float, reward: str, mode: str, scale: float = 1.0):
-  """LL advantages [N * K, B] by a loop over steps; NaN on held steps (never trained on)."""
-  r = scale * (raw.guide if reward == "guide" else raw.task)
+def ll_reference(raw: Raw, gamma: float, lam: float, reward: str, mode: str, scale: float = 1.0,
+                 boundary: float = 0.0, fall: float = 0.0):
+  """LL advantages [N * K, B] by a loop over steps; NaN on held steps (never trained on). Every
+  termination of the hand-built rollout is a fall (none reaches the goal)."""
+  r = scale * ((raw.guide if reward == "guide" else raw.task) + fall * raw.term)
   adv = np.full((N * K, B), np.nan)
   for b in range(B):
     acc = 0.0
@@ -112,7 +114,8 @@ def ll_reference(raw: Raw, gamma: float, lam: float, reward: str, mode: str, sca
       j, i = divmod(t, K)
       if not raw.valid[j, i, b]:
         continue
-      if mode == "block" and i == K - 1:
+      g = gamma * boundary if mode == "block" and i == K - 1 else gamma
+      if mode == "block" and i == K - 1 and not boundary:
         v_next, cont = 0.0, 0.0  # every subgoal an independent task: nothing after its block
       elif raw.term[j, i, b]:
         v_next, cont = 0.0, 0.0
@@ -122,7 +125,7 @@ def ll_reference(raw: Raw, gamma: float, lam: float, reward: str, mode: str, sca
         v_next, cont = raw.value[j, i + 1, b], 1.0
       else:
         v_next, cont = (raw.value[j + 1, 0, b] if j + 1 < N else raw.ll_boot[b]), 1.0
-      acc = r[j, i, b] + gamma * v_next - raw.value[j, i, b] + gamma * lam * cont * acc
+      acc = r[j, i, b] + g * v_next - raw.value[j, i, b] + g * lam * cont * acc
       adv[t, b] = acc
   return adv, adv + raw.value.reshape(N * K, B)
 
@@ -265,3 +268,42 @@ def test_ll_rewards_pick_the_stream():
   np.testing.assert_array_equal(targets.ll_rewards(block, "task"), raw.task)
   with pytest.raises(ValueError, match="reward must be"):
     targets.ll_rewards(block, "subgoal")
+
+
+@pytest.mark.parametrize("boundary, fall", [(0.0, -3.0), (0.5, 0.0), (0.5, -3.0), (1.0, 0.0)])
+def test_ll_targets_soft_boundary_and_fall_reward_match_loop(boundary, fall):
+  """Block mode with gamma^L * `boundary` across subgoal boundaries and `fall` added where an
+  episode terminates without success, against the loop."""
+  raw = make_raw(4)
+  ppo = PPOConfig(discount=0.9, gae_lambda=0.95, reward_scale=2.0)
+  adv, target = targets.ll_targets(to_block(raw), jnp.asarray(raw.ll_boot), ppo, "guide",
+                                   "block", boundary, fall)
+  ref_adv, ref_target = ll_reference(raw, 0.9, 0.95, "guide", "block", 2.0, boundary, fall)
+  valid = raw.valid.reshape(N * K, B)
+  np.testing.assert_allclose(np.asarray(adv)[valid], ref_adv[valid], rtol=1e-5, atol=1e-5)
+  np.testing.assert_allclose(np.asarray(target)[valid], ref_target[valid], rtol=1e-5, atol=1e-5)
+
+
+def test_ll_boundary_discount_one_is_constant_mode():
+  raw = make_raw(5)
+  ppo = PPOConfig(discount=0.9, gae_lambda=0.95)
+  block = to_block(raw)
+  soft = targets.ll_targets(block, jnp.asarray(raw.ll_boot), ppo, "guide", "block", 1.0)
+  constant = targets.ll_targets(block, jnp.asarray(raw.ll_boot), ppo, "guide", "constant")
+  np.testing.assert_allclose(soft[0], constant[0], rtol=1e-6, atol=1e-6)
+
+
+def test_ll_returns_by_hand_soft_boundary_and_fall():
+  """Env 0 never ends: with lambda = 1 its target at block 1's last step is its reward plus
+  gamma * 0.5 * (the next block's discounted return); env 1 terminates (falls) at (0, 1): its
+  first step's target is r + gamma * (r' - 4), and nothing crosses into block 1."""
+  raw = make_raw(6)
+  g, beta, fall = 0.5, 0.5, -4.0
+  _, target = targets.ll_targets(to_block(raw), jnp.asarray(raw.ll_boot),
+                                 PPOConfig(discount=g, gae_lambda=1.0), "guide", "block", beta,
+                                 fall)
+  target = np.asarray(target).reshape(N, K, B)
+  r = raw.guide
+  block2 = sum(g**i * r[2, i, 0] for i in range(K)) + g**K * beta * raw.ll_boot[0]
+  np.testing.assert_allclose(target[1, 3, 0], r[1, 3, 0] + g * beta * block2, rtol=1e-5)
+  np.testing.assert_allclose(target[0, 0, 1], r[0, 0, 1] + g * (r[0, 1, 1] + fall), rtol=1e-5)
