@@ -40,7 +40,7 @@ def test_flat_run_trains_loads_and_acts(flat_run, first_obs):
   summary = json.load(open(os.path.join(flat_run, rundir.SUMMARY_FILE)))
   assert summary["env_steps"] == 160 and summary["complete"]
   policy = load_policy(flat_run)
-  assert policy.hl_params is None and policy.config.ll_reward == "task"
+  assert policy.hl_params is None and policy.config.agent_spec.ll_reward == "task"
   assert policy.ll_params.normalizer.mean.minimap.shape == (1, 1)  # no minimap input
   env, obs = first_obs
   action, _ = policy.act(obs, jax.random.PRNGKey(1), policy.initial_carry())

@@ -91,7 +91,7 @@ def test_ll_reward_stream_is_the_guiding_reward_alone(source_run):
   hl = load_policy(source_run).hl_params
   state = jax.jit(lambda k: trainer.init(k, hl))(jax.random.PRNGKey(1))
   _, blocks = jax.jit(lambda s: trainer.rollout.run(s.hl.params, s.ll.params, s.carry, 2))(state)
-  stream = np.asarray(targets.ll_rewards(blocks, cfg.ll_reward))
+  stream = np.asarray(targets.ll_rewards(blocks, cfg.agent_spec.ll_reward))
   s = jax.device_get(blocks.ll)
   start = np.asarray(blocks.decision.start_pos)[:, None]
   g = guiding.SUBGOAL_DIRECTIONS[np.asarray(blocks.decision.subgoal)][:, None]
