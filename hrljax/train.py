@@ -16,8 +16,7 @@ import tyro
 
 from hrljax.envs import ARENAS, make_config
 from hrljax.hrl.config import TrainConfig
-from hrljax.run import loop
-from hrljax.run import cache
+from hrljax.run import cache, devices, loop
 from hrljax.run.errors import ArgumentParser, UserError, cli, parse_flags
 
 
@@ -33,12 +32,20 @@ class TrainArgs:
       GPU); --env.arena.* flags change single fields of it.
     time_budget_s: stop after about this many seconds, evaluated and checkpointed, so that a
       later call with the same RUN resumes (for command time limits).
+    devices: devices per process to train on (default: every local one); with several, the
+      envs (or the members, --shard members) are split over them (`hrljax.run.devices`). Not a
+      config field: it changes no result beyond XLA's reduction order, so a run resumes on
+      any number of devices.
+    shard: what several devices split: each member's envs, or whole members (the population
+      size a multiple of the device count).
   """
 
   config: Annotated[TrainConfig, tyro.conf.arg(name="")]
   run: str | None = None
   arena: Literal[tuple(ARENAS)] | None = None
   time_budget_s: float | None = None
+  devices: int | None = None
+  shard: Literal["envs", "members"] = "envs"
 
 
 def on_gpu() -> bool:
@@ -89,12 +96,14 @@ def parse(argv: list[str], defaults: TrainConfig, prog: str = "hrljax.train") ->
 
 
 def main(argv: list[str]) -> int:
+  devices.initialize()
   cache.enable()
   args = parse(argv, machine_defaults(preparse_arena(argv)))
   cfg = args.config
   cfg.validate()
+  placement = devices.placement(args.devices, cfg.num_envs, cfg.population_size, args.shard)
   summary = loop.train(cfg, args.run or loop.default_run_dir(cfg),
-                       time_budget_s=args.time_budget_s)
+                       time_budget_s=args.time_budget_s, placement=placement)
   return 0 if summary else 1
 
 

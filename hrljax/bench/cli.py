@@ -13,6 +13,7 @@ import dataclasses
 import datetime
 import importlib.metadata
 import os
+import re
 import sys
 import time
 import traceback
@@ -23,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 import tyro
 
-from hrljax.bench import report
+from hrljax.bench import report, scaling
 from hrljax.bench.brax_peer import BraxCorridor, brax_kwargs, n_params, run_brax_ppo
 from hrljax.bench.config import PART_LABELS, TARGET_MIN_ENVS, BenchConfig
 from hrljax.bench.floor import FloorEnv
@@ -61,6 +62,9 @@ def validate(cfg: BenchConfig) -> None:
         check_writable_dir(path, what)
       except UserError as e:
         raise ValueError(str(e)) from e
+  if cfg.devices > jax.local_device_count():
+    raise ValueError(f"--devices {cfg.devices}: this process has {jax.local_device_count()} "
+                     f"{jax.default_backend().upper()} devices")
   for n in cfg.num_envs:
     tcfg = train_config(cfg, n)
     tcfg.validate()
@@ -332,7 +336,28 @@ def main(argv: list[str] | None = None) -> int:
       paths = report.write(prefix, meta, results, rows, searches)
   print(report.markdown(meta, results, rows, searches), end="")
   print(f"wrote {paths[0]} and {paths[1]}")
-  return 1 if any_failed(results, rows, searches) else 0
+  scaled = _scaling(bench, prefix, meta.backend, log) if cfg.devices else []
+  failed = any_failed(results, rows, searches)
+  return 1 if failed or any(r.many.skipped or r.one.skipped for r in scaled) else 0
+
+
+def _scaling(bench: Bench, prefix: str, backend: str,
+             log: Callable[[str], None]) -> list[scaling.ScalingRow]:
+  """The `--devices` rows at every num_envs, written after each and printed at the end."""
+  base = re.sub(r"\.(json|md)$", "", prefix)
+  out = []
+  for n in bench.cfg.num_envs:
+    log(f"{PART_LABELS['c']} at {n} envs over {bench.cfg.devices} device(s), and one device at "
+        f"{n // bench.cfg.devices}: compiling, warming up, timing")
+    try:
+      out.append(scaling.row(bench, bench.cfg.devices, n))
+    except Exception as e:  # noqa: BLE001: as in `_run_part`
+      skipped = Result("c", n, 0, bench.substeps, skipped=_failure(e))
+      out.append(scaling.ScalingRow(bench.cfg.devices, skipped, skipped))
+    path = scaling.write(base, out, backend)
+  print("\n".join(scaling.lines(out, backend)))
+  print(f"wrote {path}")
+  return out
 
 
 def any_failed(results: list[Result], rows: list[PopulationRow],

@@ -114,6 +114,10 @@ class BenchConfig:
       (from twice the largest that ran, or 1) up to at most this P, until one fails (out of
       device memory, say); the largest P that ran is reported. Off (0) by default: every size
       costs a compile.
+    devices: if above 0, (c) is also measured over this many local devices at each num_envs
+      (the global batch, a multiple of it), against one device at its share
+      (`hrljax.bench.scaling`): env steps/s per device and scaling efficiency. 1 measures the
+      placed step on a one-device mesh against today's. Off (0) by default.
   """
 
   body: str = "ball"
@@ -129,6 +133,7 @@ class BenchConfig:
   timing_lock: str | None = None
   populations: tuple[int, ...] = ()
   population_search: int = 0
+  devices: int = 0
 
   def resolved(self, backend: str) -> BenchConfig:
     """This config with every None field set to the default of `backend` ('cpu', 'gpu', ...)."""
@@ -169,5 +174,10 @@ class BenchConfig:
                        f"{' '.join(map(str, self.populations))}")
     if self.population_search < 0:
       raise ValueError(f"population_search must be >= 0 (0: off), got {self.population_search}")
+    if self.devices < 0:
+      raise ValueError(f"devices must be >= 0 (0: off), got {self.devices}")
+    if self.devices and any(n % self.devices for n in self.num_envs):
+      raise ValueError(f"--devices {self.devices} does not divide num_envs "
+                       f"{' '.join(map(str, self.num_envs))}")
     if self.measures_populations and "c" not in self.parts:
       raise ValueError("populations and population_search measure part c: add c to parts")

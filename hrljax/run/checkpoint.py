@@ -83,10 +83,17 @@ def _manager(directory: str) -> Iterator[ocp.CheckpointManager]:
 
 
 def _orbax_manager(directory: str) -> ocp.CheckpointManager:
+  """In a multi-process run each process's manager acts alone (no barriers between
+  processes): process 0 alone saves, and every process reads by itself."""
+  alone = {}
+  if jax.process_count() > 1:
+    me = jax.process_index()
+    alone = {"multiprocessing_options": ocp.options.MultiprocessingOptions(
+        primary_host=me, active_processes={me})}
   return ocp.CheckpointManager(
       os.path.abspath(directory), item_handlers=ocp.StandardCheckpointHandler(),
       options=ocp.CheckpointManagerOptions(max_to_keep=KEEP, create=True,
-                                           enable_async_checkpointing=False))
+                                           enable_async_checkpointing=False, **alone))
 
 
 def latest_update(directory: str) -> int | None:
@@ -108,8 +115,13 @@ def updates(directory: str) -> list[int]:
 def save(directory: str, ckpt: Checkpoint) -> None:
   """Saves `ckpt` under its update number, then its digest; orbax writes to a temporary folder
   and renames it when complete, so a crash never leaves a half-written checkpoint as the
-  latest (one killed before its digest is written is read without the check)."""
+  latest (one killed before its digest is written is read without the check).
+
+  A multi-process run (`hrljax.run.devices`) calls it in process 0 alone, whose replicated
+  arrays are then saved as host copies."""
   step = int(ckpt.update)
+  if jax.process_count() > 1:
+    ckpt = jax.device_get(ckpt)
   with _manager(directory) as m:
     m.save(step, args=ocp.args.StandardSave(ckpt), force=True)
     m.wait_until_finished()
@@ -160,7 +172,8 @@ def _first_line(e: Exception) -> str:
 def restore(directory: str, like: Checkpoint, update: int | None = None) -> Checkpoint:
   """Restores the checkpoint of `update` (default: the newest) into the structure of `like`
   (a `Checkpoint` of arrays or `jax.ShapeDtypeStruct`s), onto this process's first device,
-  whatever devices saved it (a run trained on a GPU loads on a CPU-only machine).
+  whatever devices saved it (a run trained on a GPU loads on a CPU-only machine, one trained
+  on several devices or hosts on one device, and back).
 
   A checkpoint without a member axis (a single-seed run from before populations) is read as
   the population of one, if `like` has one member.
@@ -184,7 +197,7 @@ def restore(directory: str, like: Checkpoint, update: int | None = None) -> Chec
     if legacy and size != 1:
       raise ValueError(f"{directory} step {step} holds a single-seed run, not a population of "
                        f"{size}")
-    here = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+    here = jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
     target = _one_member(like) if legacy else like
     abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=here),
                             target)

@@ -22,6 +22,7 @@ stop the run); a second process on the same directory (refused).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import json
@@ -39,7 +40,7 @@ from hrljax.hrl.agent import LevelParams
 from hrljax.hrl.config import TrainConfig
 from hrljax.hrl.population import Population
 from hrljax.hrl.train import Trainer, TrainState, make_train
-from hrljax.run import checkpoint, configio, lock, metrics, plots
+from hrljax.run import checkpoint, configio, devices, lock, metrics, plots
 from hrljax.run.errors import RunFailed, UserError, check_writable_dir
 from hrljax.run.source import SOURCE_FILE, Source
 
@@ -149,7 +150,8 @@ def _check_resumable(run_dir: str) -> None:
 
 @dataclasses.dataclass(frozen=True)
 class Compiled:
-  """A config's trainer, its population and the population's jitted functions."""
+  """A config's trainer, its population and the population's jitted functions (placed on the
+  devices of `placement`, None: one device)."""
 
   trainer: Trainer
   population: Population
@@ -157,24 +159,30 @@ class Compiled:
   restart: Any
   update: Any
   evaluate: Any
+  placement: devices.Placement | None = None
 
 
 @functools.lru_cache(maxsize=4)
-def _compiled(cfg: TrainConfig) -> Compiled:
+def _compiled(cfg: TrainConfig, placement: devices.Placement | None = None) -> Compiled:
   trainer = make_train(cfg)
   pop = Population(trainer, cfg.population_size)
+  if placement is not None:
+    fns = devices.jit(pop, placement)
+    return Compiled(trainer=trainer, population=pop, init=fns.init, restart=fns.restart,
+                    update=fns.update, evaluate=fns.evaluate, placement=placement)
   return Compiled(trainer=trainer, population=pop, init=jax.jit(pop.init),
                   restart=jax.jit(pop.restart), update=jax.jit(pop.update, donate_argnums=0),
                   evaluate=jax.jit(pop.evaluate_params))
 
 
-def compiled(cfg: TrainConfig) -> Compiled:
-  """The trainer and jitted population functions of `cfg`, shared by every run in this process
+def compiled(cfg: TrainConfig, placement: devices.Placement | None = None) -> Compiled:
+  """The trainer and jitted population functions of `cfg` (on the devices of `placement`,
+  `devices.placement`; None: one device, as always), shared by every run in this process
   whose config differs at most in `RESUMABLE_CHANGES` and in the members' seeds (which the
   traced functions never read: the keys are their arguments), not in how many there are."""
   key = dataclasses.replace(cfg, seed=0, seeds=tuple(range(cfg.population_size)),
                             **{f: getattr(TrainConfig, f) for f in RESUMABLE_CHANGES})
-  return _compiled(key)
+  return _compiled(key, placement)
 
 
 def member_keys(seeds: tuple[int, ...], offset: int = 0) -> jax.Array:
@@ -275,8 +283,8 @@ def _start_state(cfg: TrainConfig, fns: Compiled, ckpt_dir: str, resume: bool,
   except ValueError as e:
     raise UserError(str(e)) from e
   for step, why in unreadable:
-    log(f"warning: checkpoint {why}; moved to {checkpoint.set_aside(ckpt_dir, step)}, "
-        f"resuming from update {int(saved.update)}")
+    where = checkpoint.set_aside(ckpt_dir, step) if devices.is_primary() else "aside"
+    log(f"warning: checkpoint {why}; moved to {where}, resuming from update {int(saved.update)}")
   log(f"resuming {os.path.dirname(ckpt_dir)} at update {int(saved.update)}")
   return fns.restart(TrainState(hl=saved.hl, ll=saved.ll, carry=state.carry, rng=saved.rng,
                                 update=saved.update))
@@ -344,6 +352,8 @@ def _check_skips(run_dir: str, ckpt_dir: str, u: int, skips: int) -> None:
 
 
 def _write_summary(run_dir: str, summary: dict[str, Any]) -> None:
+  if not devices.is_primary():
+    return
   tmp = os.path.join(run_dir, SUMMARY_FILE + ".tmp")
   with open(tmp, "w") as f:
     json.dump(summary, f, indent=2)
@@ -352,7 +362,8 @@ def _write_summary(run_dir: str, summary: dict[str, Any]) -> None:
 
 def train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None = None,
           ll: LevelParams | None = None, source: Source | None = None,
-          time_budget_s: float | None = None, log=print) -> dict[str, Any]:
+          time_budget_s: float | None = None, log=print,
+          placement: devices.Placement | None = None) -> dict[str, Any]:
   """Trains (or resumes) the population run in `run_dir` to `cfg.total_steps` env steps per
   member, holding the directory's lock (`hrljax.run.lock`) throughout.
 
@@ -368,6 +379,9 @@ def train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None = None,
       ends this many seconds after the call, setup and compiles included, e.g. to fit a
       command limit.
     log: where one-line messages go.
+    placement: the devices to train on (`devices.placement`); None: one device. In a
+      multi-process run (`devices.initialize`) every process calls `train` alike; process 0
+      alone writes the run directory and holds its lock, and decides when to stop.
 
   Returns:
     The run's summary (also written to `summary.json`); after SIGTERM or SIGINT, that of the
@@ -383,15 +397,17 @@ def train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None = None,
     raise UserError(f"--time-budget-s must be >= 0, got {time_budget_s}")
   check_run_dir(run_dir, cfg)
   _make_dir(run_dir)
-  with lock.hold(run_dir), _StopOnSignals() as stop:
-    return _train(cfg, run_dir, hl, ll, source, time_budget_s, log, stop, t_start)
+  held = lock.hold(run_dir) if devices.is_primary() else contextlib.nullcontext()
+  with held, _StopOnSignals() as stop:
+    return _train(cfg, run_dir, hl, ll, source, time_budget_s, log, stop, t_start, placement)
 
 
 def _train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None, ll: LevelParams | None,
            source: Source | None, time_budget_s: float | None, log, stop: _StopOnSignals,
-           t_start: float) -> dict[str, Any]:
+           t_start: float, placement: devices.Placement | None) -> dict[str, Any]:
   """`train` inside the run directory's lock."""
-  resumed = prepare_run_dir(run_dir, cfg, source)
+  resumed = devices.primary_first(lambda: prepare_run_dir(run_dir, cfg, source),
+                                  lambda: check_run_dir(run_dir, cfg))
   ckpt_dir = os.path.join(run_dir, CHECKPOINT_DIR)
   saved_update = checkpoint.latest_update(ckpt_dir) if resumed else None
   finished = _finished_summary(run_dir, cfg, saved_update)
@@ -399,15 +415,16 @@ def _train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None, ll: LevelPara
     log(f"{run_dir} is complete ({finished['env_steps']:,} env steps); nothing to train "
         f"(a larger --total-steps trains it further)")
     return finished
-  fns = compiled(cfg)
+  fns = compiled(cfg, placement)
   state = _start_state(cfg, fns, ckpt_dir, saved_update is not None, hl, ll, log)
   start = int(state.update)
   size, per_update = cfg.population_size, cfg.steps_per_update
   eval_keys = member_keys(cfg.member_seeds, EVAL_KEY_OFFSET)
   members = "" if size == 1 else f"{size} members (seeds {' '.join(map(str, cfg.member_seeds))}), "
   log(f"run {run_dir}: {cfg.agent} on {cfg.body}, {members}{cfg.num_envs} envs, "
-      f"{cfg.num_updates} updates of {per_update} env steps on {jax.devices()[0].device_kind}")
-  record = metrics.MetricsLog(run_dir, start, size)
+      f"{cfg.num_updates} updates of {per_update} env steps on {jax.devices()[0].device_kind}"
+      + ("" if placement is None else f" x{placement.count} ({placement.shard} split)"))
+  record = metrics.MetricsLog(run_dir, start, size) if devices.is_primary() else metrics.NoLog()
   bar = metrics.Progress(cfg.num_updates * per_update, start * per_update,
                          f"{cfg.agent}-{cfg.body}" + (f" x{size}" if size > 1 else ""))
   window, last_eval = _Window(size), [{} for _ in range(size)]
@@ -421,7 +438,8 @@ def _train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None, ll: LevelPara
     scalars = [_eval_scalars(ev, i) for i in range(size)]
     for i, sc in enumerate(scalars):
       record.write("eval", u, u * per_update, sc, member=i)
-    plots.learning_curve(run_dir, f"{cfg.agent} on {cfg.body} ({os.path.basename(run_dir)})")
+    if devices.is_primary():
+      plots.learning_curve(run_dir, f"{cfg.agent} on {cfg.body} ({os.path.basename(run_dir)})")
     succ = [sc["success"] for sc in scalars]
     spread = "" if size == 1 else f" (members {100 * min(succ):.0f}-{100 * max(succ):.0f}%)"
     bar.write(f"update {u}  env steps {u * per_update:,}  held-out return "
@@ -458,12 +476,14 @@ def _train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None, ll: LevelPara
                   eval_succ=float(np.mean([e.get("success", np.nan) for e in last_eval])))
       _check_skips(run_dir, ckpt_dir, u, skips)
       out_of_time = time_budget_s is not None and time.time() - t_start > time_budget_s
+      out_of_time, stop.by = devices.agreed(out_of_time, stop.by)
       last = u == cfg.num_updates or out_of_time or stop.by is not None
       if u % cfg.eval_every == 0 or (last and stop.by is None):
         last_eval = run_eval(u)
         window = _Window(size)
       if (u % cfg.checkpoint_every == 0 or last) and not skips:
-        checkpoint.save(ckpt_dir, _checkpoint_of(state))
+        if devices.is_primary():
+          checkpoint.save(ckpt_dir, _checkpoint_of(state))
         state = fns.restart(state)
       if stop.by is not None:
         log(f"{stop.by}: stopped at update {u}, the last checkpoint is update "

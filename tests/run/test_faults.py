@@ -57,8 +57,8 @@ CHILD = textwrap.dedent("""
       metrics.MetricsLog.write = killing_write
     elif fault == "hold-in-update":  # update UPDATE dispatched, then held there (MARKER made)
       compiled = loop.compiled
-      def holding(cfg):
-        fns = compiled(cfg)
+      def holding(cfg, placement=None):
+        fns = compiled(cfg, placement)
         def update_fn(state):
           at = int(state.update) + 1
           out = fns.update(state)

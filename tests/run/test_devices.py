@@ -1,0 +1,185 @@
+"""Several devices and several processes for one run (`hrljax.run.devices`): on CPUs forced to
+four devices (`--xla_force_host_platform_device_count`, in subprocesses), a run trains as on
+one device, its checkpoints resume on one device and back, and two processes of two devices
+each train it as one; bad device counts and batches are one-line errors."""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+
+import jax
+import numpy as np
+import pytest
+
+from hrljax.hrl.population import Population
+from hrljax.run import checkpoint, devices, loop, metrics
+from hrljax.run.errors import UserError
+
+from tests.run.conftest import REFERENCE_UPDATES, tiny_config, tiny_flags
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+STEPS_PER_UPDATE = 80
+LEARNING_RATE = 3e-4
+
+
+def _env(device_count: int, **extra: str) -> dict:
+  """This environment for a child process of `device_count` CPU devices importing this tree."""
+  flags = os.environ.get("XLA_FLAGS", "") + f" --xla_force_host_platform_device_count={device_count}"
+  path = [ROOT] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
+  return dict(os.environ, XLA_FLAGS=flags.strip(), JAX_PLATFORMS="cpu",
+              PYTHONPATH=os.pathsep.join(path), **extra)
+
+
+def _train_cli(device_count: int, updates: int, run: str, *flags: str,
+               env: dict | None = None) -> subprocess.CompletedProcess:
+  argv = [sys.executable, "-m", "hrljax.train",
+          *tiny_flags(total_steps=str(updates * STEPS_PER_UPDATE), run=run), *flags]
+  return subprocess.run(argv, env=env or _env(device_count), cwd=ROOT, capture_output=True,
+                        text=True, timeout=900)
+
+
+def test_distributed_args_from_the_environment():
+  assert devices.distributed_args({}) is None
+  assert devices.distributed_args({"JAX_COORDINATOR_ADDRESS": "h0:1234", "JAX_NUM_PROCESSES": "2",
+                                   "JAX_PROCESS_ID": "1"}) == {
+      "coordinator_address": "h0:1234", "num_processes": 2, "process_id": 1}
+  with pytest.raises(UserError, match="JAX_NUM_PROCESSES, JAX_PROCESS_ID are not set"):
+    devices.distributed_args({"JAX_COORDINATOR_ADDRESS": "h0:1234"})
+  with pytest.raises(UserError, match="JAX_PROCESS_ID must be an integer, got 'a'"):
+    devices.distributed_args({"JAX_COORDINATOR_ADDRESS": "h0:1", "JAX_NUM_PROCESSES": "2",
+                              "JAX_PROCESS_ID": "a"})
+  with pytest.raises(UserError, match="JAX_PROCESS_ID=2 must be in 0..JAX_NUM_PROCESSES-1"):
+    devices.distributed_args({"JAX_COORDINATOR_ADDRESS": "h0:1", "JAX_NUM_PROCESSES": "2",
+                              "JAX_PROCESS_ID": "2"})
+
+
+def test_one_device_is_no_placement():
+  """On one device there is nothing to place: the loop takes today's path, no shardings."""
+  assert jax.local_device_count() == 1
+  assert devices.placement(None, 8, 1) is None
+  assert devices.placement(1, 7, 3) is None
+  with pytest.raises(UserError, match=r"--devices 2: this process has 1 CPU device \(1 to 1\)"):
+    devices.placement(2, 8, 1)
+
+
+def test_the_state_shardings_split_the_carry_by_env_and_replicate_the_rest():
+  """`Placement.state` on a mesh of this process's one device: the carry's env states and
+  decisions are split on their env axis 1, parameters, optimiser states and keys replicated;
+  with `SHARD_MEMBERS` every member-indexed leaf is split on axis 0."""
+  cfg = tiny_config()
+  pop = Population(loop.compiled(cfg).trainer, 1)
+  shape = jax.eval_shape(pop.init, jax.ShapeDtypeStruct((1, 2), np.uint32))
+  mesh = jax.sharding.Mesh(np.array(jax.devices()), (devices.MESH_AXIS,))
+  specs = lambda tree: {s.spec for s in jax.tree.leaves(tree)}
+  split_envs = devices.Placement(mesh).state(shape)
+  P = jax.sharding.PartitionSpec
+  assert specs(split_envs.carry.env) == specs(split_envs.carry.decision) == {P(None, "devices")}
+  assert specs((split_envs.hl, split_envs.ll, split_envs.rng, split_envs.carry.rng,
+                split_envs.update)) == {P()}
+  by_member = devices.Placement(mesh, devices.SHARD_MEMBERS).state(shape)
+  assert specs((by_member.hl, by_member.ll, by_member.carry, by_member.rng)) == {P("devices")}
+  assert by_member.update.spec == P()
+
+
+@pytest.mark.parametrize("flags, message", [
+    (["--num-envs", "10"], "error: --num-envs 10 does not split over 4 devices: give a multiple "
+     "of 4, or --devices that divides 10"),
+    (["--devices", "5"], "error: --devices 5: this process has 4 CPU devices (1 to 4)"),
+    (["--seeds", "0", "1", "3", "--shard", "members"], "error: a population of 3 members does "
+     "not split over 4 devices: give a multiple of 4 seeds, or --devices that divides 3, or "
+     "--shard envs"),
+])
+def test_a_batch_or_count_that_does_not_fit_the_devices_is_a_one_line_error(tmp_path, flags,
+                                                                             message):
+  """Refused before anything is compiled or written: exit status 2, one line on stderr."""
+  run = str(tmp_path / "run")
+  done = _train_cli(4, 2, run, *flags)
+  assert done.returncode == 2, done.stderr
+  assert done.stderr.strip().splitlines() == [message]
+  assert not os.path.exists(run)
+
+
+def _close(got: dict[str, np.ndarray], want: dict[str, np.ndarray], what: str) -> dict:
+  """Asserts checkpoint leaves `got` match `want`: keys and update counter bitwise; networks
+  within the bound of tests/hrl/test_population.py (none off by more than 3 learning rates,
+  fewer than 1 in 10,000 entries by more than 1e-5, median below 1e-7); normalisers and
+  optimiser states within rtol 1e-4 (atol 1e-6). Returns the networks' measured differences."""
+  assert got.keys() == want.keys()
+  nets = []
+  for name in want:
+    a, b = np.asarray(got[name], np.float64), np.asarray(want[name], np.float64)
+    if "rng" in name or "update" in name:
+      np.testing.assert_array_equal(a, b, err_msg=f"{what}: {name}")
+    elif "nets" in name and "opt_state" not in name:
+      nets.append(np.abs(a - b).ravel())
+    else:
+      np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6, err_msg=f"{what}: {name}")
+  d = np.concatenate(nets)
+  found = {"max": float(d.max()), "over_1e-5": int(np.sum(d > 1e-5)), "entries": d.size,
+           "median": float(np.median(d)), "bitwise": float(np.mean(d == 0))}
+  assert (d.max() < 3 * LEARNING_RATE and found["over_1e-5"] < 1e-4 * d.size
+          and found["median"] < 1e-7), (what, found)
+  return found
+
+
+def _train_records(run: str) -> list[tuple[int, int]]:
+  return sorted((r["update"], r["member"]) for r in metrics.read(run) if r["kind"] == "train")
+
+
+def test_four_devices_train_as_one_and_their_checkpoints_move_between_counts(reference_run,
+                                                                             tmp_path):
+  """Updates 1-3 on four devices, 4 on one (resumed from the four-device checkpoint), 5 on
+  four again: each checkpoint against the uninterrupted one-device reference's (the episodes
+  restart at every checkpoint, so the segments train as one run). The rollout is split by env
+  over the devices; XLA's kernels for 2 envs a device sum in another order than for 8, so the
+  networks are close, not bitwise (see docs/devices.md for the figures measured)."""
+  run = str(tmp_path / "run")
+  done = _train_cli(4, 3, run)
+  assert done.returncode == 0, done.stderr[-2000:]
+  assert "on cpu x4 (envs split)" in done.stdout + done.stderr
+  ref = lambda u: checkpoint.leaves(os.path.join(reference_run, loop.CHECKPOINT_DIR), u)
+  ckpts = os.path.join(run, loop.CHECKPOINT_DIR)
+  found = {3: _close(checkpoint.leaves(ckpts, 3), ref(3), "update 3 on 4 devices")}
+  assert loop.load_config(run) == tiny_config(total_steps=3 * STEPS_PER_UPDATE)
+  loop.train(tiny_config(total_steps=4 * STEPS_PER_UPDATE), run, log=lambda *_: None)
+  found[4] = _close(checkpoint.leaves(ckpts, 4), ref(4), "update 4 on 1 device")
+  done = _train_cli(4, REFERENCE_UPDATES, run)
+  assert done.returncode == 0, done.stderr[-2000:]
+  assert "resuming" in done.stdout + done.stderr
+  found[5] = _close(checkpoint.leaves(ckpts, 5), ref(5), "update 5 on 4 devices")
+  assert _train_records(run) == [(u, 0) for u in range(1, REFERENCE_UPDATES + 1)]
+  print(f"networks against one device, by update: {found}")
+
+
+def _free_port() -> int:
+  with socket.socket() as s:
+    s.bind(("127.0.0.1", 0))
+    return s.getsockname()[1]
+
+
+def test_two_processes_of_two_devices_train_as_one_device(reference_run, tmp_path):
+  """Two processes joined by `jax.distributed` (the documented variables, gloo collectives
+  between them), two CPU devices each, the envs split over all four: both end normally,
+  process 0 alone wrote the metrics and checkpoints (each record once), and checkpoint 3
+  matches the one-device reference as the four local devices do."""
+  run = str(tmp_path / "run")
+  address = f"127.0.0.1:{_free_port()}"
+  procs = []
+  for i in range(2):
+    env = _env(2, JAX_COORDINATOR_ADDRESS=address, JAX_NUM_PROCESSES="2",
+               JAX_PROCESS_ID=str(i))
+    argv = [sys.executable, "-m", "hrljax.train", *tiny_flags(total_steps="240", run=run)]
+    procs.append(subprocess.Popen(argv, env=env, cwd=ROOT, stdout=subprocess.PIPE,
+                                  stderr=subprocess.STDOUT, text=True))
+  outs = [p.communicate(timeout=900)[0] for p in procs]
+  assert [p.returncode for p in procs] == [0, 0], outs[0][-2000:] + outs[1][-2000:]
+  assert "on cpu x4 (envs split)" in outs[0]
+  ckpts = os.path.join(run, loop.CHECKPOINT_DIR)
+  assert checkpoint.updates(ckpts) == [3, 2, 1]
+  assert _train_records(run) == [(u, 0) for u in range(1, 4)]
+  _close(checkpoint.leaves(ckpts, 3),
+         checkpoint.leaves(os.path.join(reference_run, loop.CHECKPOINT_DIR), 3),
+         "update 3 on 2 processes x 2 devices")
