@@ -215,7 +215,7 @@ class CorridorEnv:
     self.pool = pool
     self._pool_centres = jax.vmap(lambda l: arena.wall_centres(l, cfg.arena))(pool)
     self._pool_maps = jax.jit(jax.vmap(lambda l: minimap.course_map(l, cfg)))(pool)
-    self._data0 = mjx.make_data(self.mjx_model)
+    self._data0 = mjx.make_data(self.mjx_model, device=jax.local_devices()[0])  # as substeps
     self._start_needs_forward = _start_needs_forward(m)
 
   @property

@@ -38,8 +38,12 @@ class Substeps:
   def __init__(self, m: mujoco.MjModel, n: int):
     if n < 1:
       raise ValueError(f"a control step needs at least one physics step, got n={n}")
-    self.model = mjx.put_model(m, impl="jax")
-    self.quiet = mjx.put_model(without_sensors(m), impl="jax") if m.nsensor else self.model
+    # This process's first device: MJX's default, jax.devices()[0], belongs to process 0 in a
+    # multi-process run (hrljax.run.devices); in a single-process run they are the same.
+    here = jax.local_devices()[0]
+    self.model = mjx.put_model(m, impl="jax", device=here)
+    self.quiet = (mjx.put_model(without_sensors(m), impl="jax", device=here) if m.nsensor
+                  else self.model)
     self.n = n
 
   def __call__(self, d: mjx.Data) -> mjx.Data:

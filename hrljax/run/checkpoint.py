@@ -117,10 +117,12 @@ def save(directory: str, ckpt: Checkpoint) -> None:
   and renames it when complete, so a crash never leaves a half-written checkpoint as the
   latest (one killed before its digest is written is read without the check).
 
-  A multi-process run (`hrljax.run.devices`) calls it in process 0 alone, whose replicated
-  arrays are then saved as host copies."""
+  Arrays placed on several devices (`hrljax.run.devices`: replicated) are saved as host
+  copies, so that the checkpoint reads on any topology (`leaves` included); a multi-process run
+  calls `save` in process 0 alone."""
   step = int(ckpt.update)
-  if jax.process_count() > 1:
+  if any(len(x.sharding.device_set) > 1 for x in jax.tree.leaves(ckpt)
+         if isinstance(x, jax.Array)):
     ckpt = jax.device_get(ckpt)
   with _manager(directory) as m:
     m.save(step, args=ocp.args.StandardSave(ckpt), force=True)

@@ -190,13 +190,16 @@ class Placement:
     return jax.tree.map(lambda _: one, tree)
 
   def put(self, tree: Any, shardings: Any) -> Any:
-    """`tree` placed on `shardings` (no copy where a leaf already lies there); host values
-    go through numpy so that every process places its own shards of the same value."""
+    """`tree` placed on `shardings` (no copy where a leaf already lies there). Every other leaf
+    must be whole in this process (a host value, or an array on this process's devices): each
+    process places its own shards from its copy (`jax.make_array_from_callback`, which, unlike
+    `jax.device_put` of a host value, does not compare the copies across processes, a check the
+    NaN returns of staggered episodes would fail)."""
     def place(x, s):
       if isinstance(x, jax.Array) and x.sharding == s:
         return x
-      return jax.device_put(np.asarray(x) if not isinstance(x, jax.Array)
-                            or x.is_fully_addressable else x, s)
+      host = np.asarray(x)
+      return jax.make_array_from_callback(host.shape, s, lambda index: host[index])
     return jax.tree.map(place, tree, shardings)
 
 

@@ -102,6 +102,34 @@ def test_a_batch_or_count_that_does_not_fit_the_devices_is_a_one_line_error(tmp_
   assert not os.path.exists(run)
 
 
+SAVE_REPLICATED = """
+import sys
+import jax, jax.numpy as jnp, numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+from hrljax.run import checkpoint
+everywhere = NamedSharding(Mesh(np.array(jax.devices()), ("devices",)), PartitionSpec())
+put = lambda x: jax.device_put(x, everywhere)
+checkpoint.save(sys.argv[1], checkpoint.Checkpoint(
+    hl=None, ll={"w": put(jnp.arange(6.0).reshape(2, 3))}, rng=put(jax.random.PRNGKey(3)),
+    update=put(jnp.int32(7))))
+"""
+
+
+def test_a_checkpoint_of_arrays_replicated_over_four_devices_reads_on_one(tmp_path):
+  """Saved as host copies: `restore` puts it on this process's device, and `leaves` (which has
+  no target to restore into) reads it too, which an orbax save of the 4-device arrays, tied to
+  their topology, would refuse."""
+  subprocess.run([sys.executable, "-c", SAVE_REPLICATED, str(tmp_path)], env=_env(4),
+                 check=True, capture_output=True)
+  like = checkpoint.Checkpoint(hl=None, ll={"w": np.zeros((2, 3), np.float32)},
+                               rng=jax.random.PRNGKey(0), update=np.int32(0))
+  got = checkpoint.restore(str(tmp_path), like)
+  np.testing.assert_array_equal(got.ll["w"], np.arange(6.0).reshape(2, 3))
+  np.testing.assert_array_equal(got.rng, jax.random.PRNGKey(3))
+  assert int(got.update) == 7 and got.ll["w"].devices() == {jax.devices()[0]}
+  assert checkpoint.leaves(str(tmp_path))["['update']"] == 7
+
+
 def _close(got: dict[str, np.ndarray], want: dict[str, np.ndarray], what: str) -> dict:
   """Asserts checkpoint leaves `got` match `want`: keys and update counter bitwise; networks
   within the bound of tests/hrl/test_population.py (none off by more than 3 learning rates,
