@@ -188,6 +188,11 @@ def _free_port() -> int:
     return s.getsockname()[1]
 
 
+@pytest.mark.xfail(strict=True, reason=(
+    "the two processes train update 1 together (its held-out return is the one-device run's) "
+    "but process 0's checkpoint save fails: orbax in a multi-process run refuses host-local "
+    "arrays ('Cannot serialize host local jax.Array ... in multi-host setting'); see "
+    "docs/devices.md"))
 def test_two_processes_of_two_devices_train_as_one_device(reference_run, tmp_path):
   """Two processes joined by `jax.distributed` (the documented variables, gloo collectives
   between them), two CPU devices each, the envs split over all four: both end normally,
