@@ -273,7 +273,6 @@ def jit(pop, where: Placement) -> Jitted:
       jax.eval_shape(pop.evaluate_params, hl, shape.ll.params, keys)))
 
   def placed_init(keys, hl=None, ll=None):
-    put = lambda tree: None if tree is None else where.put(tree, where.members(tree))
     return where.put(init(keys, hl, ll), state)
 
   def placed_restart(s):
