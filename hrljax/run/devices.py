@@ -111,6 +111,24 @@ def initialize(environ: Mapping[str, str] | None = None) -> bool:
   return True
 
 
+MULTI_PROCESS_REFUSAL = (
+    "{n} processes joined this run (jax.distributed), but a multi-process run cannot "
+    "checkpoint yet (orbax refuses host-local arrays in a multi-process save; docs/devices.md): "
+    "train on one host with --devices N")
+"""The one-line refusal of a run of several processes, until their checkpoints are written."""
+
+
+def check_single_process() -> None:
+  """Refuses a multi-process run before it writes anything: process 0's first checkpoint would
+  fail (or wait on the others) after minutes of training (docs/devices.md, multi-host status).
+
+  Raises:
+    UserError: when `jax.process_count() > 1`.
+  """
+  if jax.process_count() > 1:
+    raise UserError(MULTI_PROCESS_REFUSAL.format(n=jax.process_count()))
+
+
 def is_primary() -> bool:
   """Whether this process writes the run directory (checkpoints, metrics, summary): process 0,
   the only one in a single-process run."""

@@ -280,11 +280,13 @@ def train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None = None,
     ValueError: on an invalid `cfg` (validated here, where every run enters: the command line,
       a transfer, a study and a library call alike), before anything is written.
     UserError: on a directory that cannot take the run (`rundir.check_run_dir`), one another
-      process trains in, or a negative time budget, before anything is written.
+      process trains in, a negative time budget, or several processes
+      (`devices.check_single_process`), before anything is written.
     RunFailed: after `MAX_SKIPPED_UPDATES` non-finite updates in a row.
   """
   t_start = time.time()
   cfg.validate()
+  devices.check_single_process()
   if time_budget_s is not None and not time_budget_s >= 0:
     raise UserError(f"--time-budget-s must be >= 0, got {time_budget_s}")
   rundir.check_run_dir(run_dir, cfg)

@@ -191,16 +191,10 @@ def _free_port() -> int:
     return s.getsockname()[1]
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "the two processes train update 1 together (its held-out return is the one-device run's) "
-    "but process 0's checkpoint save fails: orbax in a multi-process run refuses host-local "
-    "arrays ('Cannot serialize host local jax.Array ... in multi-host setting'); see "
-    "docs/devices.md"))
-def test_two_processes_of_two_devices_train_as_one_device(reference_run, tmp_path):
+def test_two_processes_are_refused_before_anything_is_written(tmp_path):
   """Two processes joined by `jax.distributed` (the documented variables, gloo collectives
-  between them), two CPU devices each, the envs split over all four: both end normally,
-  process 0 alone wrote the metrics and checkpoints (each record once), and checkpoint 3
-  matches the one-device reference as the four local devices do."""
+  between them): each exits 2 with the one-line refusal (their checkpoints cannot be written
+  yet, docs/devices.md) and the run directory is never created."""
   run = str(tmp_path / "run")
   address = f"127.0.0.1:{_free_port()}"
   procs = []
@@ -209,13 +203,10 @@ def test_two_processes_of_two_devices_train_as_one_device(reference_run, tmp_pat
                JAX_PROCESS_ID=str(i))
     argv = [sys.executable, "-m", "hrljax.train", *tiny_flags(total_steps="240", run=run)]
     procs.append(subprocess.Popen(argv, env=env, cwd=ROOT, stdout=subprocess.PIPE,
-                                  stderr=subprocess.STDOUT, text=True))
-  outs = [p.communicate(timeout=900)[0] for p in procs]
-  assert [p.returncode for p in procs] == [0, 0], outs[0][-2000:] + outs[1][-2000:]
-  assert "on cpu x4 (envs split)" in outs[0]
-  ckpts = os.path.join(run, rundir.CHECKPOINT_DIR)
-  assert checkpoint.updates(ckpts) == [3, 2, 1]
-  assert _train_records(run) == [(u, 0) for u in range(1, 4)]
-  _close(checkpoint.leaves(ckpts, 3),
-         checkpoint.leaves(os.path.join(reference_run, rundir.CHECKPOINT_DIR), 3),
-         "update 3 on 2 processes x 2 devices")
+                                  stderr=subprocess.PIPE, text=True))
+  ends = [p.communicate(timeout=300) for p in procs]
+  expected = "error: " + devices.MULTI_PROCESS_REFUSAL.format(n=2)
+  for p, (_, err) in zip(procs, ends):
+    assert p.returncode == 2, err[-2000:]
+    assert err.strip().splitlines()[-1] == expected
+  assert not os.path.exists(run)
