@@ -354,8 +354,8 @@ def test_nonfinite_updates_in_a_row_stop_the_run_with_its_checkpoint_intact(
   before = _leaves(run)
   compiled = loop.compiled
 
-  def poisoning(cfg):
-    fns = compiled(cfg)
+  def poisoning(cfg, placement=None):
+    fns = compiled(cfg, placement)
     return dataclasses.replace(fns, update=lambda state: fns.update(poisoned(state)))
 
   monkeypatch.setattr(loop, "compiled", poisoning)
