@@ -20,7 +20,7 @@ import time
 
 import numpy as np
 
-from hrljax.run import checkpoint, metrics, rundir
+from hrljax.run import checkpoint, configio, metrics, rundir
 from hrljax.run.errors import ArgumentParser, UserError, cli
 
 TIMING_KEYS = ("seconds", "steps_per_sec", "population_steps_per_sec")
@@ -122,8 +122,7 @@ def main(argv: list[str]) -> int:
     report["device"] = json.load(f)["device"]
   out = args.out or os.path.join(args.root, "report.json")
   os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
-  with open(out, "w") as f:
-    json.dump(report, f, indent=2)
+  configio.write_atomic(out, json.dumps(report, indent=2))
   print(f"{report['device']}: {describe('parameters', report['params'])}")
   print(f"{report['device']}: {describe('metrics', report['metrics'])}")
   print(f"report: {out}")

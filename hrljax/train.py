@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import sys
-from typing import Annotated, Literal
+from typing import Annotated
 
 import jax
 import tyro
@@ -17,6 +17,7 @@ import tyro
 from hrljax.envs import ARENAS, ArenaName, make_config
 from hrljax.hrl.config import TrainConfig
 from hrljax.run import cache, devices, loop, rundir
+from hrljax.run.devices import SHARD_ENVS, Shard
 from hrljax.run.errors import ArgumentParser, UserError, cli, parse_flags
 
 
@@ -45,7 +46,7 @@ class TrainArgs:
   arena: ArenaName | None = None
   time_budget_s: float | None = None
   devices: int | None = None
-  shard: Literal["envs", "members"] = "envs"
+  shard: Shard = SHARD_ENVS
 
 
 def on_gpu() -> bool:

@@ -13,7 +13,6 @@ import dataclasses
 import datetime
 import importlib.metadata
 import os
-import re
 import sys
 import time
 import traceback
@@ -37,6 +36,7 @@ from hrljax.hrl.acting import make_actor
 from hrljax.hrl.config import TrainConfig
 from hrljax.hrl.population import Population
 from hrljax.hrl.trainer import make_train
+from hrljax.run import devices
 from hrljax.run.errors import UserError, check_writable_dir, parse_flags
 from hrljax.run.loop import member_keys
 
@@ -62,9 +62,11 @@ def validate(cfg: BenchConfig) -> None:
         check_writable_dir(path, what)
       except UserError as e:
         raise ValueError(str(e)) from e
-  if cfg.devices > jax.local_device_count():
-    raise ValueError(f"--devices {cfg.devices}: this process has {jax.local_device_count()} "
-                     f"{jax.default_backend().upper()} devices")
+  if cfg.devices:
+    try:
+      devices.check_count(cfg.devices)
+    except UserError as e:
+      raise ValueError(str(e)) from e
   for n in cfg.num_envs:
     tcfg = train_config(cfg, n)
     tcfg.validate()
@@ -344,7 +346,7 @@ def main(argv: list[str] | None = None) -> int:
 def _scaling(bench: Bench, prefix: str, backend: str,
              log: Callable[[str], None]) -> list[scaling.ScalingRow]:
   """The `--devices` rows at every num_envs, written after each and printed at the end."""
-  base = re.sub(r"\.(json|md)$", "", prefix)
+  base = report.stem(prefix)
   out = []
   for n in bench.cfg.num_envs:
     log(f"{PART_LABELS['c']} at {n} envs over {bench.cfg.devices} device(s), and one device at "

@@ -16,6 +16,7 @@ import numpy as np
 from hrljax.bench.config import (PART_LABELS, PARTS, POPULATION_TARGET_SIZE, POPULATION_TARGETS,
                                  TARGET_MIN_ENVS, TARGETS, PopulationTarget, Target)
 from hrljax.bench.timing import Timing
+from hrljax.run import configio
 
 
 @dataclasses.dataclass(frozen=True)
@@ -383,19 +384,22 @@ def default_prefix(body: str, device_kind: str, date: str) -> str:
   return os.path.join("results", f"bench-{slug(body)}-{slug(device_kind)}-{slug(date)}")
 
 
+def stem(prefix: str) -> str:
+  """`--out`'s prefix without a `.json` or `.md` a user may have given it."""
+  return re.sub(r"\.(json|md)$", "", prefix)
+
+
 def write(prefix: str, meta: Meta, results: list[Result], populations: list[PopulationRow] = (),
           searches: list[PopulationSearch] = ()) -> tuple[str, str]:
   """Writes `<prefix>.json` and `<prefix>.md` (each atomically); returns their paths."""
-  prefix = re.sub(r"\.(json|md)$", "", prefix)
+  prefix = stem(prefix)
   os.makedirs(os.path.dirname(prefix) or ".", exist_ok=True)
   paths = (prefix + ".json", prefix + ".md")
   texts = (json.dumps(report_json(meta, results, populations, searches), indent=2,
                       default=_json_default) + "\n",
            markdown(meta, results, populations, searches))
   for path, text in zip(paths, texts):
-    with open(path + ".tmp", "w") as f:
-      f.write(text)
-    os.replace(path + ".tmp", path)
+    configio.write_atomic(path, text)
   return paths
 
 

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import time
 
 import jax
@@ -26,7 +25,7 @@ from hrljax.bench.report import Result
 from hrljax.bench.timing import measure
 from hrljax.hrl.population import Population
 from hrljax.hrl.trainer import make_train
-from hrljax.run import devices
+from hrljax.run import configio, devices
 from hrljax.run.loop import member_keys
 
 
@@ -117,13 +116,8 @@ def to_json(r: ScalingRow) -> dict:
 
 def write(prefix: str, rows: list[ScalingRow], backend: str) -> str:
   """Writes `<prefix>-devices.json` and `.md` (atomically); returns the JSON's path."""
-  out = []
-  for path, text in ((f"{prefix}-devices.json",
-                      json.dumps({"backend": backend, "rows": [to_json(r) for r in rows]},
-                                 indent=2) + "\n"),
-                     (f"{prefix}-devices.md", "\n".join(lines(rows, backend)) + "\n")):
-    with open(path + ".tmp", "w") as f:
-      f.write(text)
-    os.replace(path + ".tmp", path)
-    out.append(path)
-  return out[0]
+  path = f"{prefix}-devices.json"
+  configio.write_atomic(path, json.dumps({"backend": backend,
+                                          "rows": [to_json(r) for r in rows]}, indent=2) + "\n")
+  configio.write_atomic(f"{prefix}-devices.md", "\n".join(lines(rows, backend)) + "\n")
+  return path

@@ -56,5 +56,5 @@ def make_env(body: str, layouts: str = "train", config: EnvConfig | None = None,
   return CorridorEnv(config, walker, layouts)
 
 
-__all__ = ["ARENAS", "ArenaConfig", "ArenaName", "BODIES", "CorridorEnv", "EnvConfig", "EnvInfo", "Obs",
-           "State", "make_config", "make_env"]
+__all__ = ["ARENAS", "ArenaConfig", "ArenaName", "BODIES", "CorridorEnv", "EnvConfig", "EnvInfo",
+           "Obs", "State", "make_config", "make_env"]

@@ -3,8 +3,8 @@
 LL: one sample per LL step, rewarded by the guiding reward (or the task reward for the
 `hrl-noguide` and flat agents) plus an optional reward on falling (an episode that terminates
 without reaching the goal), discounted every step by gamma^L; in 'block' mode the discount
-across every subgoal boundary is gamma^L times a boundary factor (0: cut). HL: one sample per block, rewarded by the block's summed task reward
-and discounted once per block by gamma^H. Both bootstrap on truncation (from the final
+across every subgoal boundary is gamma^L times a boundary factor (0: cut). HL: one sample per
+block, rewarded by the block's summed task reward and discounted once per block by gamma^H. Both bootstrap on truncation (from the final
 observation's value) and never on termination.
 """
 
@@ -62,8 +62,6 @@ def ll_targets(blocks: Block, bootstrap: jax.Array, ppo: PPOConfig, reward: str,
   if discount_mode == "block":
     last = (jnp.arange(k) == k - 1)[None, :, None]
     discount = jnp.where(last, boundary_discount * discount, discount)
-    if not boundary_discount:
-      cont = jnp.where(last, 0.0, cont)
   flat = lambda x: x.reshape((n * k, b))
   return _gae_batch(flat(r), flat(s.value), flat(v_tp1), flat(discount), flat(cont),
                     ppo.gae_lambda)

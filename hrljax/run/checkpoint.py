@@ -83,17 +83,10 @@ def _manager(directory: str) -> Iterator[ocp.CheckpointManager]:
 
 
 def _orbax_manager(directory: str) -> ocp.CheckpointManager:
-  """In a multi-process run each process's manager acts alone (no barriers between
-  processes): process 0 alone saves, and every process reads by itself."""
-  alone = {}
-  if jax.process_count() > 1:
-    me = jax.process_index()
-    alone = {"multiprocessing_options": ocp.options.MultiprocessingOptions(
-        primary_host=me, active_processes={me})}
   return ocp.CheckpointManager(
       os.path.abspath(directory), item_handlers=ocp.StandardCheckpointHandler(),
       options=ocp.CheckpointManagerOptions(max_to_keep=KEEP, create=True,
-                                           enable_async_checkpointing=False, **alone))
+                                           enable_async_checkpointing=False))
 
 
 def latest_update(directory: str) -> int | None:
@@ -118,8 +111,7 @@ def save(directory: str, ckpt: Checkpoint) -> None:
   latest (one killed before its digest is written is read without the check).
 
   Arrays placed on several devices (`hrljax.run.devices`: replicated) are saved as host
-  copies, so that the checkpoint reads on any topology (`leaves` included); a multi-process run
-  calls `save` in process 0 alone."""
+  copies, so that the checkpoint reads on any topology (`leaves` included)."""
   step = int(ckpt.update)
   if any(len(x.sharding.device_set) > 1 for x in jax.tree.leaves(ckpt)
          if isinstance(x, jax.Array)):

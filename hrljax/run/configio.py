@@ -80,13 +80,18 @@ def _coerce_tuple(args: tuple, value: Any, name: str) -> tuple:
   return tuple(_coerce(h, v, f"{name}[{i}]") for i, (h, v) in enumerate(zip(items, value)))
 
 
-def save(cfg: Any, path: str) -> None:
-  """Writes `cfg` as indented JSON to `path` (atomically: a temp file renamed over it)."""
+def write_atomic(path: str, text: str) -> None:
+  """Writes `text` to `path` atomically: a temporary file beside it, renamed over it, so a
+  reader (or a kill) never sees half of it."""
   tmp = f"{path}.tmp"
   with open(tmp, "w") as f:
-    json.dump(to_dict(cfg), f, indent=2, sort_keys=True)
-    f.write("\n")
+    f.write(text)
   os.replace(tmp, path)
+
+
+def save(cfg: Any, path: str) -> None:
+  """Writes `cfg` as indented JSON to `path` (atomically, `write_atomic`)."""
+  write_atomic(path, json.dumps(to_dict(cfg), indent=2, sort_keys=True) + "\n")
 
 
 def load(cls: type, path: str) -> Any:
@@ -98,7 +103,6 @@ def load(cls: type, path: str) -> Any:
   """
   with open(path) as f:
     return from_dict(cls, json.load(f))
-
 
 
 def load_valid(cls: type, path: str) -> Any:
@@ -114,6 +118,7 @@ def load_valid(cls: type, path: str) -> Any:
   except (OSError, ValueError, TypeError) as e:
     raise ValueError(f"cannot read {path}: {e}") from e
   return cfg
+
 
 def differences(a: Any, b: Any, ignore: tuple[str, ...] = ()) -> list[str]:
   """Dotted names of the fields whose values differ between two configs of one class,

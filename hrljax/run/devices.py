@@ -26,15 +26,16 @@ checkpoints hold host-independent, replicated arrays (`checkpoint.restore` reads
 device whatever wrote them).
 
 Several hosts: `initialize` joins the processes named by `COORDINATOR_VAR`, `NUM_PROCESSES_VAR`
-and `PROCESS_ID_VAR` (`jax.distributed.initialize`) before anything else touches JAX; the mesh
-then spans every process's devices, process 0 writes the run directory (`is_primary`) and every
-process reads its checkpoints (so the run directory must be on a file system all hosts share).
+and `PROCESS_ID_VAR` (`jax.distributed.initialize`) before anything else touches JAX; a run of
+several processes is then refused before it writes anything (`check_single_process`), because
+its checkpoints cannot be written yet (docs/devices.md).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import os
+import typing
 from typing import Any, Callable, Literal, Mapping
 
 import jax
@@ -129,12 +130,6 @@ def check_single_process() -> None:
     raise UserError(MULTI_PROCESS_REFUSAL.format(n=jax.process_count()))
 
 
-def is_primary() -> bool:
-  """Whether this process writes the run directory (checkpoints, metrics, summary): process 0,
-  the only one in a single-process run."""
-  return jax.process_index() == 0
-
-
 def check_count(devices: int | None) -> int:
   """The number of devices per process a run uses: `devices`, default every local one.
 
@@ -184,6 +179,10 @@ class Placement:
   def _split(self, axis: int) -> NamedSharding:
     return NamedSharding(self.mesh, PartitionSpec(*([None] * axis), MESH_AXIS))
 
+  def replicate(self, tree: Any) -> Any:
+    """`replicated` for every leaf of `tree`."""
+    return jax.tree.map(lambda _: self.replicated, tree)
+
   def state(self, state: Any) -> Any:
     """The shardings of a population `TrainState` (arrays or shapes): a `TrainState` of
     `NamedSharding`s, the carry's env states and decisions split along their env axis 1 (or
@@ -193,12 +192,11 @@ class Placement:
       return state.replace(hl=by_member(state.hl), ll=by_member(state.ll),
                            carry=by_member(state.carry), rng=by_member(state.rng),
                            update=self.replicated)
-    rep = lambda tree: jax.tree.map(lambda _: self.replicated, tree)
     carry = None if state.carry is None else state.carry.replace(
         env=jax.tree.map(lambda _: self._split(1), state.carry.env),
         decision=jax.tree.map(lambda _: self._split(1), state.carry.decision),
         rng=self.replicated)
-    return state.replace(hl=rep(state.hl), ll=rep(state.ll), carry=carry,
+    return state.replace(hl=self.replicate(state.hl), ll=self.replicate(state.ll), carry=carry,
                          rng=self.replicated, update=self.replicated)
 
   def members(self, tree: Any) -> Any:
@@ -246,8 +244,8 @@ def placement(devices: int | None, num_envs: int, population_size: int,
     UserError: on a device count out of range (`check_count`) or a batch that does not split
       over the mesh (`check_divides`).
   """
-  if shard not in (SHARD_ENVS, SHARD_MEMBERS):
-    raise UserError(f"--shard must be {SHARD_ENVS} or {SHARD_MEMBERS}, got {shard!r}")
+  if shard not in typing.get_args(Shard):
+    raise UserError(f"--shard must be {' or '.join(typing.get_args(Shard))}, got {shard!r}")
   chosen = mesh_devices(devices)
   if len(chosen) == 1:
     return None
@@ -280,14 +278,13 @@ def jit(pop, where: Placement) -> Jitted:
   keys = jax.ShapeDtypeStruct((pop.size, 2), np.uint32)
   shape = jax.eval_shape(pop.init, keys)
   state = where.state(shape)
-  rep = lambda tree: jax.tree.map(lambda _: where.replicated, tree)
-  metrics = rep(jax.eval_shape(pop.update, shape)[1])
+  metrics = where.replicate(jax.eval_shape(pop.update, shape)[1])
   init = jax.jit(pop.init)
   restart = jax.jit(pop.restart, out_shardings=state)
   update = jax.jit(pop.update, in_shardings=(state,), out_shardings=(state, metrics),
                    donate_argnums=0)
   hl = None if shape.hl is None else shape.hl.params
-  evaluate = jax.jit(pop.evaluate_params, out_shardings=rep(
+  evaluate = jax.jit(pop.evaluate_params, out_shardings=where.replicate(
       jax.eval_shape(pop.evaluate_params, hl, shape.ll.params, keys)))
 
   def placed_init(keys, hl=None, ll=None):
@@ -302,41 +299,3 @@ def jit(pop, where: Placement) -> Jitted:
 
   return Jitted(init=placed_init, restart=placed_restart, update=update,
                 evaluate=placed_evaluate)
-
-
-def sync(name: str) -> None:
-  """Waits until every process reaches `sync(name)` (nothing in a single-process run)."""
-  if jax.process_count() > 1:
-    from jax.experimental import multihost_utils
-    multihost_utils.sync_global_devices(name)
-
-
-def primary_first(primary: Callable[[], Any], follower: Callable[[], Any]) -> Any:
-  """Runs `primary()` in process 0, then, once it is done (or failed), `follower()` in every
-  other process; returns what this process's call returned. A single-process run calls
-  `primary()` alone."""
-  if jax.process_count() == 1:
-    return primary()
-  if is_primary():
-    try:
-      return primary()
-    finally:
-      sync("hrljax: primary first")
-  sync("hrljax: primary first")
-  return follower()
-
-
-STOP_SIGNALS = (None, "SIGTERM", "SIGINT")
-"""What `agreed` sends of the signal that asked to stop."""
-
-
-def agreed(out_of_time: bool, stop_by: str | None) -> tuple[bool, str | None]:
-  """Process 0's `out_of_time` and `stop_by` in every process (as they are in a
-  single-process run): all processes of a run stop at the same update, whatever their clocks
-  and whichever of them a signal reached."""
-  if jax.process_count() == 1:
-    return out_of_time, stop_by
-  from jax.experimental import multihost_utils
-  mine = np.array([int(out_of_time), STOP_SIGNALS.index(stop_by)], np.int32)
-  theirs = np.asarray(multihost_utils.broadcast_one_to_all(mine))
-  return bool(theirs[0]), STOP_SIGNALS[int(theirs[1])]

@@ -11,7 +11,6 @@ stop the run); a second process on the same directory (refused).
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import functools
 import json
@@ -29,7 +28,7 @@ from hrljax.hrl.agent import LevelParams
 from hrljax.hrl.config import TrainConfig
 from hrljax.hrl.population import Population
 from hrljax.hrl.trainer import Trainer, TrainState, make_train
-from hrljax.run import checkpoint, devices, lock, metrics, plots, rundir
+from hrljax.run import checkpoint, configio, devices, lock, metrics, plots, rundir
 from hrljax.run.errors import RunFailed, UserError
 from hrljax.run.source import Source
 
@@ -48,7 +47,6 @@ class Compiled:
   restart: Any
   update: Any
   evaluate: Any
-  placement: devices.Placement | None = None
 
 
 @functools.lru_cache(maxsize=4)
@@ -58,7 +56,7 @@ def _compiled(cfg: TrainConfig, placement: devices.Placement | None = None) -> C
   if placement is not None:
     fns = devices.jit(pop, placement)
     return Compiled(trainer=trainer, population=pop, init=fns.init, restart=fns.restart,
-                    update=fns.update, evaluate=fns.evaluate, placement=placement)
+                    update=fns.update, evaluate=fns.evaluate)
   return Compiled(trainer=trainer, population=pop, init=jax.jit(pop.init),
                   restart=jax.jit(pop.restart), update=jax.jit(pop.update, donate_argnums=0),
                   evaluate=jax.jit(pop.evaluate_params))
@@ -172,8 +170,8 @@ def _start_state(cfg: TrainConfig, fns: Compiled, ckpt_dir: str, resume: bool,
   except ValueError as e:
     raise UserError(str(e)) from e
   for step, why in unreadable:
-    where = checkpoint.set_aside(ckpt_dir, step) if devices.is_primary() else "aside"
-    log(f"warning: checkpoint {why}; moved to {where}, resuming from update {int(saved.update)}")
+    log(f"warning: checkpoint {why}; moved to {checkpoint.set_aside(ckpt_dir, step)}, "
+        f"resuming from update {int(saved.update)}")
   log(f"resuming {os.path.dirname(ckpt_dir)} at update {int(saved.update)}")
   return fns.restart(TrainState(hl=saved.hl, ll=saved.ll, carry=state.carry, rng=saved.rng,
                                 update=saved.update))
@@ -241,12 +239,7 @@ def _check_skips(run_dir: str, ckpt_dir: str, u: int, skips: int) -> None:
 
 
 def _write_summary(run_dir: str, summary: dict[str, Any]) -> None:
-  if not devices.is_primary():
-    return
-  tmp = os.path.join(run_dir, rundir.SUMMARY_FILE + ".tmp")
-  with open(tmp, "w") as f:
-    json.dump(summary, f, indent=2)
-  os.replace(tmp, os.path.join(run_dir, rundir.SUMMARY_FILE))
+  configio.write_atomic(os.path.join(run_dir, rundir.SUMMARY_FILE), json.dumps(summary, indent=2))
 
 
 def train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None = None,
@@ -268,9 +261,7 @@ def train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None = None,
       ends this many seconds after the call, setup and compiles included, e.g. to fit a
       command limit.
     log: where one-line messages go.
-    placement: the devices to train on (`devices.placement`); None: one device. In a
-      multi-process run (`devices.initialize`) every process calls `train` alike; process 0
-      alone writes the run directory and holds its lock, and decides when to stop.
+    placement: the local devices to train on (`devices.placement`); None: one device.
 
   Returns:
     The run's summary (also written to `summary.json`); after SIGTERM or SIGINT, that of the
@@ -291,8 +282,7 @@ def train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None = None,
     raise UserError(f"--time-budget-s must be >= 0, got {time_budget_s}")
   rundir.check_run_dir(run_dir, cfg)
   rundir.make_dir(run_dir)
-  held = lock.hold(run_dir) if devices.is_primary() else contextlib.nullcontext()
-  with held, _StopOnSignals() as stop:
+  with lock.hold(run_dir), _StopOnSignals() as stop:
     return _train(cfg, run_dir, hl, ll, source, time_budget_s, log, stop, t_start, placement)
 
 
@@ -309,8 +299,7 @@ class _Report:
   def __init__(self, run_dir: str, cfg: TrainConfig, fns: Compiled, start: int):
     self.run_dir, self.cfg, self.fns, self.start = run_dir, cfg, fns, start
     size, per_update = cfg.population_size, cfg.steps_per_update
-    self.record = (metrics.MetricsLog(run_dir, start, size) if devices.is_primary()
-                   else metrics.NoLog())
+    self.record = metrics.MetricsLog(run_dir, start, size)
     self.bar = metrics.Progress(cfg.num_updates * per_update, start * per_update,
                                 f"{cfg.agent}-{cfg.body}" + (f" x{size}" if size > 1 else ""))
     self.eval_keys = member_keys(cfg.member_seeds, EVAL_KEY_OFFSET)
@@ -327,9 +316,8 @@ class _Report:
     scalars = [_eval_scalars(ev, i) for i in range(size)]
     for i, sc in enumerate(scalars):
       self.record.write("eval", u, u * per_update, sc, member=i)
-    if devices.is_primary():
-      plots.learning_curve(self.run_dir,
-                           f"{cfg.agent} on {cfg.body} ({os.path.basename(self.run_dir)})")
+    plots.learning_curve(self.run_dir,
+                         f"{cfg.agent} on {cfg.body} ({os.path.basename(self.run_dir)})")
     succ = [sc["success"] for sc in scalars]
     spread = "" if size == 1 else f" (members {100 * min(succ):.0f}-{100 * max(succ):.0f}%)"
     self.bar.write(f"update {u}  env steps {u * per_update:,}  held-out return "
@@ -371,11 +359,9 @@ class _Report:
 def _resume(cfg: TrainConfig, run_dir: str, hl: LevelParams | None, ll: LevelParams | None,
             source: Source | None, log, placement: devices.Placement | None
             ) -> tuple[Compiled, TrainState] | dict[str, Any]:
-  """Prepares `run_dir` (process 0 writes it, the others check it after) and the state to
-  train from: a fresh one, or the newest checkpoint's; or, for a run already complete, its
-  summary."""
-  resumed = devices.primary_first(lambda: rundir.prepare_run_dir(run_dir, cfg, source),
-                                  lambda: rundir.check_run_dir(run_dir, cfg))
+  """Prepares `run_dir` and the state to train from: a fresh one, or the newest checkpoint's;
+  or, for a run already complete, its summary."""
+  resumed = rundir.prepare_run_dir(run_dir, cfg, source)
   ckpt_dir = os.path.join(run_dir, rundir.CHECKPOINT_DIR)
   saved_update = checkpoint.latest_update(ckpt_dir) if resumed else None
   finished = _finished_summary(run_dir, cfg, saved_update)
@@ -406,8 +392,7 @@ def _train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None, ll: LevelPara
            source: Source | None, time_budget_s: float | None, log, stop: _StopOnSignals,
            t_start: float, placement: devices.Placement | None) -> dict[str, Any]:
   """`train` inside the run directory's lock: resume, then step, report, evaluate and
-  checkpoint until the run is complete, its time budget is spent or a signal asks to stop
-  (process 0 decides both for every process)."""
+  checkpoint until the run is complete, its time budget is spent or a signal asks to stop."""
   resumed = _resume(cfg, run_dir, hl, ll, source, log, placement)
   if isinstance(resumed, dict):
     return resumed
@@ -425,13 +410,11 @@ def _train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None, ll: LevelPara
       report.update(u, m, dt)
       _check_skips(run_dir, ckpt_dir, u, skips)
       out_of_time = time_budget_s is not None and time.time() - t_start > time_budget_s
-      out_of_time, stop.by = devices.agreed(out_of_time, stop.by)
       last = u == cfg.num_updates or out_of_time or stop.by is not None
       if u % cfg.eval_every == 0 or (last and stop.by is None):
         report.evaluate(state, u)
       if (u % cfg.checkpoint_every == 0 or last) and not skips:
-        if devices.is_primary():
-          checkpoint.save(ckpt_dir, _checkpoint_of(state))
+        checkpoint.save(ckpt_dir, _checkpoint_of(state))
         state = fns.restart(state)
       if stop.by is not None:
         log(f"{stop.by}: stopped at update {u}, the last checkpoint is update "
