@@ -161,26 +161,12 @@ class Trainer:
 
   def init_params(self, key: jax.Array) -> tuple[LevelParams | None, LevelParams]:
     """Fresh HL (None for flat agents) and LL parameters with empty normalisers."""
-    key_obs, key_hl, key_ll = jax.random.split(key, 3)
-    obs = self.env.reset(key_obs).obs
-    actor = self.actor
-    hl = actor.high.init(key_hl, networks.hl_input(obs)) if actor.spec.hierarchical else None
-    ll = actor.low.init(key_ll, actor.ll_input(obs, jnp.zeros((), jnp.int32)))
-    return hl, ll
+    return fresh_params(self.actor, self.env, key)
 
   def init_levels(self, key: jax.Array, hl: LevelParams | None = None,
                   ll: LevelParams | None = None) -> tuple[ppo.LevelState | None, ppo.LevelState]:
-    """Fresh level states (parameters, normalisers, optimiser states); `hl` / `ll` replace the
-    fresh parameters and normalisers (for transfer); optimiser states always start fresh."""
-    fresh_hl, fresh_ll = self.init_params(key)
-    hl = hl if hl is not None else fresh_hl
-    ll = ll if ll is not None else fresh_ll
-    if self.cfg.hierarchical and hl is None:
-      raise ValueError("a hierarchical agent needs HL parameters")
-    hl_state = (ppo.LevelState(params=hl, opt_state=ppo.make_optimizer(self.cfg.hl).init(hl.nets))
-                if self.cfg.hierarchical else None)
-    ll_state = ppo.LevelState(params=ll, opt_state=ppo.make_optimizer(self.cfg.ll).init(ll.nets))
-    return _strong(hl_state), _strong(ll_state)
+    """Fresh level states (`fresh_levels`); `hl` / `ll` replace the fresh parameters."""
+    return fresh_levels(self.cfg, self.actor, self.env, key, hl, ll)
 
   def init(self, key: jax.Array, hl: LevelParams | None = None,
            ll: LevelParams | None = None) -> TrainState:
@@ -296,6 +282,39 @@ class Trainer:
                        subgoal_counts=(jnp.sum(chosen, axis=0) if self.actor.spec.hierarchical
                                        else jnp.zeros_like(chosen[0])),
                        guide_per_block=jnp.sum(s.guide_reward, axis=(0, 1)) / n_ran)
+
+
+def fresh_params(actor: Actor, env: CorridorEnv,
+                 key: jax.Array) -> tuple[LevelParams | None, LevelParams]:
+  """Fresh HL (None for flat agents) and LL parameters of `actor` with empty normalisers,
+  shaped by the observations of `env` (any env of the body: only its shapes are used)."""
+  key_obs, key_hl, key_ll = jax.random.split(key, 3)
+  obs = env.reset(key_obs).obs
+  hl = actor.high.init(key_hl, networks.hl_input(obs)) if actor.spec.hierarchical else None
+  ll = actor.low.init(key_ll, actor.ll_input(obs, jnp.zeros((), jnp.int32)))
+  return hl, ll
+
+
+def fresh_levels(cfg: TrainConfig, actor: Actor, env: CorridorEnv, key: jax.Array,
+                 hl: LevelParams | None = None,
+                 ll: LevelParams | None = None) -> tuple[ppo.LevelState | None, ppo.LevelState]:
+  """Fresh level states (parameters, normalisers, optimiser states) of `actor` trained by
+  `cfg`; `hl` / `ll` replace the fresh parameters and normalisers (for transfer); optimiser
+  states always start fresh. Needs no rollout, so a checkpoint's structure
+  (`hrljax.run.checkpoint.like`) is had without building a trainer.
+
+  Raises:
+    ValueError: when a hierarchical agent is given no HL parameters.
+  """
+  fresh_hl, fresh_ll = fresh_params(actor, env, key)
+  hl = hl if hl is not None else fresh_hl
+  ll = ll if ll is not None else fresh_ll
+  if cfg.hierarchical and hl is None:
+    raise ValueError("a hierarchical agent needs HL parameters")
+  hl_state = (ppo.LevelState(params=hl, opt_state=ppo.make_optimizer(cfg.hl).init(hl.nets))
+              if cfg.hierarchical else None)
+  ll_state = ppo.LevelState(params=ll, opt_state=ppo.make_optimizer(cfg.ll).init(ll.nets))
+  return _strong(hl_state), _strong(ll_state)
 
 
 def make_train(cfg: TrainConfig) -> Trainer:

@@ -21,7 +21,7 @@ import hashlib
 import json
 import logging
 import os
-from typing import Iterator
+from typing import Callable, Iterator
 
 import jax
 import jax.numpy as jnp
@@ -59,12 +59,13 @@ class Checkpoint:
   update: jax.Array
 
 
-def like(trainer, size: int = 1) -> Checkpoint:
-  """The structure of a checkpoint of a population of `size` members of `trainer` (a
-  `hrljax.hrl.trainer.Trainer`): shapes and dtypes only, computed without running anything;
-  what `restore` needs."""
+def like(init_levels: Callable[[jax.Array], tuple], size: int = 1) -> Checkpoint:
+  """The structure of a checkpoint of a population of `size` members whose level states
+  `init_levels(key) -> (hl, ll)` makes (`Trainer.init_levels`, or
+  `hrljax.hrl.trainer.fresh_levels` without a trainer): shapes and dtypes only, computed
+  without running anything; what `restore` needs."""
   keys = jax.ShapeDtypeStruct((size, 2), jnp.uint32)
-  hl, ll = jax.eval_shape(jax.vmap(trainer.init_levels), keys)
+  hl, ll = jax.eval_shape(jax.vmap(init_levels), keys)
   return Checkpoint(hl=hl, ll=ll, rng=keys, update=jax.ShapeDtypeStruct((), jnp.int32))
 
 

@@ -15,13 +15,17 @@ Layout (written by `hrljax.run.loop.train`):
 
 from __future__ import annotations
 
+import functools
 import glob
 import os
 import sys
 import time
 
+from hrljax.envs.corridor import CorridorEnv
+from hrljax.envs.walkers import get_walker
+from hrljax.hrl.acting import make_actor
 from hrljax.hrl.config import TrainConfig
-from hrljax.hrl.trainer import make_train
+from hrljax.hrl.trainer import fresh_levels
 from hrljax.run import checkpoint, configio, lock, metrics
 from hrljax.run.errors import UserError, check_writable_dir
 from hrljax.run.source import SOURCE_FILE, Source
@@ -155,19 +159,24 @@ def load_population(run_dir: str) -> tuple[TrainConfig, checkpoint.Checkpoint, i
   """The config, newest readable checkpoint (every member, (P, ...) leaves; a warning line on
   stderr for each newer one that is unreadable) and the body's action size of a run directory.
 
+  No trainer is built: the checkpoint's structure comes from the actor and the held-out env
+  (for the observations' shapes), without rollouts or the training env.
+
   Raises:
     UserError: when `run_dir` is not a run directory or holds no readable checkpoint.
   """
   cfg = load_config(run_dir)
-  trainer = make_train(cfg)
+  walker = get_walker(cfg.body)
+  env = CorridorEnv(cfg.env, walker, "eval")
+  init_levels = functools.partial(fresh_levels, cfg, make_actor(cfg, walker.action_size), env)
   ckpt_dir = os.path.join(run_dir, CHECKPOINT_DIR)
   try:
     saved, unreadable = checkpoint.restore_newest(
-        ckpt_dir, checkpoint.like(trainer, cfg.population_size))
+        ckpt_dir, checkpoint.like(init_levels, cfg.population_size))
   except FileNotFoundError as e:
     raise UserError(f"{run_dir} holds no checkpoint yet") from e
   except (checkpoint.Unreadable, ValueError) as e:
     raise UserError(f"cannot read the checkpoint of {run_dir}: {e}") from e
   for _, why in unreadable:
     print(f"warning: checkpoint {why}; using update {int(saved.update)}", file=sys.stderr)
-  return cfg, saved, trainer.env.action_size
+  return cfg, saved, walker.action_size

@@ -83,18 +83,18 @@ def test_a_single_seed_checkpoint_from_before_populations_loads(pop, tmp_path):
                                  update=pop.update)
   checkpoint.save(str(tmp_path), legacy)
   trainer = loop.compiled(tiny_config()).trainer
-  restored = checkpoint.restore(str(tmp_path), checkpoint.like(trainer, 1))
+  restored = checkpoint.restore(str(tmp_path), checkpoint.like(trainer.init_levels, 1))
   assert restored.rng.shape == (1, 2) and int(restored.update) == UPDATES
   assert _max_abs_diff(population.member(restored.ll, 0), population.member(pop.ll, 1)) == 0
   with pytest.raises(ValueError, match="single-seed run"):
-    checkpoint.restore(str(tmp_path), checkpoint.like(trainer, 2))
+    checkpoint.restore(str(tmp_path), checkpoint.like(trainer.init_levels, 2))
 
 
 def test_a_population_checkpoint_refuses_another_size(pop, tmp_path):
   checkpoint.save(str(tmp_path), checkpoint.Checkpoint(hl=pop.hl, ll=pop.ll, rng=pop.rng,
                                                        update=pop.update))
   trainer = loop.compiled(tiny_config()).trainer
-  restored = checkpoint.restore(str(tmp_path), checkpoint.like(trainer, 2))
+  restored = checkpoint.restore(str(tmp_path), checkpoint.like(trainer.init_levels, 2))
   assert _max_abs_diff(restored.hl, pop.hl) == 0
   with pytest.raises(ValueError, match="population of 2, not 3"):
-    checkpoint.restore(str(tmp_path), checkpoint.like(trainer, 3))
+    checkpoint.restore(str(tmp_path), checkpoint.like(trainer.init_levels, 3))

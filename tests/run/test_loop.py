@@ -24,7 +24,7 @@ def _leaves_equal(a, b) -> bool:
 
 def _restore(run_dir, cfg):
   return checkpoint.restore(os.path.join(run_dir, rundir.CHECKPOINT_DIR),
-                            checkpoint.like(make_train(cfg), cfg.population_size))
+                            checkpoint.like(make_train(cfg).init_levels, cfg.population_size))
 
 
 def test_run_directory_holds_everything(source_run):

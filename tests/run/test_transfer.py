@@ -4,6 +4,7 @@ HLs move between bodies of other sizes, and bad requests end in one-line errors.
 import dataclasses
 import json
 import os
+import re
 
 import jax
 import jax.numpy as jnp
@@ -58,6 +59,28 @@ def test_frozen_transfer_keeps_each_members_source_hl_bitwise(population_source,
   info = json.load(open(os.path.join(run_dir, source.SOURCE_FILE)))
   assert info["source_run"] == population_source and info["hl"] == "frozen"
   assert info["ll"] == "finetune" and info["source_members"] == [0, 1]
+
+
+def test_load_policy_builds_no_trainer(population_source, monkeypatch):
+  """`load_policy` restores from the actor and the held-out env alone (no trainer, no training
+  env), and each member's parameters are the checkpoint's leaves."""
+  from hrljax.envs import corridor
+  from hrljax.hrl import trainer
+  from hrljax.run import checkpoint
+  built = []
+  real = corridor.CorridorEnv.__init__
+  monkeypatch.setattr(corridor.CorridorEnv, "__init__",
+                      lambda self, cfg, walker, layouts="train": built.append(layouts) or
+                      real(self, cfg, walker, layouts))
+  monkeypatch.setattr(trainer, "make_train", lambda cfg: pytest.fail("a trainer was built"))
+  policy = load_policy(population_source, member=1)
+  assert built == ["eval"]
+  saved = checkpoint.leaves(os.path.join(population_source, rundir.CHECKPOINT_DIR))
+  ll = {k: v for k, v in saved.items() if k.startswith("['ll']['params']")}
+  assert len(ll) == len(jax.tree.leaves(policy.ll_params)) > 0
+  for path, x in jax.tree_util.tree_flatten_with_path(policy.ll_params)[0]:
+    key = "['ll']['params']" + re.sub(r"\.(\w+)", r"['\1']", jax.tree_util.keystr(path))
+    np.testing.assert_array_equal(np.asarray(x), ll[key][1])
 
 
 def test_every_member_from_one_source_member(population_source, tmp_path):
