@@ -4,7 +4,7 @@
 #   make render  [BODY=ball] [RUN=dir]
 #   make bench   [BODY=ball] [ARGS=...]
 #   make study NAME=<study> [SEEDS="0 1 2 3 4"] [BUDGET_S=540] [ARENA=short] [JOBS=N] [ARGS=...]
-#   make test        [TEST_JOBS=2]   (make test-fast: the quick tests alone, about 4 min)
+#   make test        [TEST_JOBS=2]   (make test-fast: the quick tests alone, under 3 min)
 PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
