@@ -1,0 +1,213 @@
+"""How long from the command to a solved task, compile included, and what the compile cache buys.
+
+    python -m experiments.time_to_solve [--root DIR] [--threshold 0.9] [--limit-s 540]
+        [--out FILE.json] -- <hrljax.train flags>
+
+Two fresh `python -m hrljax.train` processes of the flags' config, timed from their launch by
+this process's clock, watching the run's metrics file as it grows:
+
+1. **cold**: JAX's persistent compilation cache in an empty `ROOT/cache`. The run goes on until
+   an evaluation's held-out success (the members' mean at one update) reaches `--threshold`
+   (or `--limit-s` passes, or the run ends), then is stopped with SIGTERM (it checkpoints and
+   exits 0). Reported: seconds to the first evaluation record (imports, env build, the
+   evaluation's compile), the first update's seconds (`first_update_seconds` of summary.json:
+   the training step's compile and one update), and the seconds and env steps to the solving
+   evaluation.
+2. **warm**: the same config in a new run directory, the cache now filled by the cold run;
+   stopped after its first update. The same first two timings: what a second run of one config
+   pays to start.
+
+The report (`--out`, default `ROOT/report.json`) holds both and the device. Nothing under an
+existing ROOT is touched: ROOT must not exist yet.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from typing import Callable
+
+import numpy as np
+
+from hrljax.run import cache, configio, metrics, rundir
+from hrljax.run.errors import ArgumentParser, UserError, cli
+
+POLL_S = 0.2
+"""Seconds between two reads of the metrics file (the timings' resolution)."""
+
+
+def _complete_evals(records: list[dict], size: int) -> dict[int, list[dict]]:
+  """{update: its evaluation records} of the updates every one of `size` members evaluated."""
+  by_update: dict[int, list[dict]] = {}
+  for r in records:
+    if r["kind"] == "eval":
+      by_update.setdefault(r["update"], []).append(r)
+  return {u: evals for u, evals in sorted(by_update.items()) if len(evals) == size}
+
+
+def solved_at(records: list[dict], threshold: float, size: int) -> dict | None:
+  """The first evaluation at which the members' mean held-out success reaches `threshold`.
+
+  Args:
+    records: a run's metrics records (`metrics.read`).
+    threshold: the success to reach, in [0, 1].
+    size: the run's population size: an update counts once every member's evaluation of it is
+      recorded.
+
+  Returns:
+    {'update', 'env_steps', 'success'} of that evaluation, or None.
+  """
+  for update, evals in _complete_evals(records, size).items():
+    success = float(np.mean([e["success"] for e in evals]))
+    if success >= threshold:
+      return {"update": update, "env_steps": evals[0]["env_steps"], "success": success}
+  return None
+
+
+def last_success(records: list[dict], size: int) -> float | None:
+  """The members' mean held-out success at the newest evaluation all of them recorded."""
+  complete = _complete_evals(records, size)
+  if not complete:
+    return None
+  return float(np.mean([e["success"] for e in complete[max(complete)]]))
+
+
+def watch(command: list[str], run_dir: str, env: dict[str, str], limit_s: float,
+          stop_when: Callable[[list[dict]], bool],
+          clock: Callable[[], float] = time.perf_counter) -> dict:
+  """Runs `command` (a training of `run_dir`), reading its metrics every `POLL_S`, and stops it
+  with SIGTERM once `stop_when(records)` holds or `limit_s` have passed.
+
+  Returns:
+    {'first_eval_s': seconds from launch to the first evaluation record (None: none came),
+     'stopped_s': seconds from launch to `stop_when` holding (None: it never did),
+     'records': the metrics records at that moment, 'exit': the process's exit status}.
+  """
+  start = clock()
+  child = subprocess.Popen(command, env=env)
+  first_eval = stopped = None
+  records: list[dict] = []
+  while child.poll() is None:
+    time.sleep(POLL_S)
+    records = metrics.read(run_dir)
+    now = clock() - start
+    if first_eval is None and any(r["kind"] == "eval" for r in records):
+      first_eval = now
+    if stop_when(records):
+      stopped = now
+      break
+    if now > limit_s:
+      break
+  if child.poll() is None:
+    child.send_signal(signal.SIGTERM)
+  code = child.wait()
+  if stopped is None:
+    records = metrics.read(run_dir)
+    if first_eval is None and any(r["kind"] == "eval" for r in records):
+      first_eval = clock() - start
+  return {"first_eval_s": first_eval, "stopped_s": stopped, "records": records, "exit": code}
+
+
+def _first_update_s(run_dir: str) -> float | None:
+  path = os.path.join(run_dir, rundir.SUMMARY_FILE)
+  if not os.path.isfile(path):
+    return None
+  with open(path) as f:
+    return json.load(f).get("first_update_seconds")
+
+
+def _device(run_dir: str) -> str | None:
+  path = os.path.join(run_dir, rundir.SUMMARY_FILE)
+  if not os.path.isfile(path):
+    return None
+  with open(path) as f:
+    return json.load(f).get("device")
+
+
+def _population_size(flags: list[str]) -> int:
+  """The members the flags train: the count after `--seeds` (1 without it)."""
+  if "--seeds" not in flags:
+    return 1
+  rest = flags[flags.index("--seeds") + 1:]
+  return max(next((i for i, x in enumerate(rest) if x.startswith("--")), len(rest)), 1)
+
+
+def measure(root: str, flags: list[str], threshold: float, limit_s: float) -> dict:
+  """Both phases (module docstring) under `root`; the report."""
+  env = {**os.environ, cache.ENV_VAR: os.path.join(root, "cache")}
+  train = [sys.executable, "-m", "hrljax.train", *flags]
+  size = _population_size(flags)
+  cold_dir, warm_dir = os.path.join(root, "cold"), os.path.join(root, "warm")
+  cold = watch([*train, "--run", cold_dir], cold_dir, env, limit_s,
+               lambda rs: solved_at(rs, threshold, size) is not None)
+  solved = solved_at(cold["records"], threshold, size)
+  warm = watch([*train, "--run", warm_dir], warm_dir, env, limit_s,
+               lambda rs: any(r["kind"] == "train" for r in rs))
+  for name, phase in (("cold", cold), ("warm", warm)):
+    if phase["exit"] != 0:
+      raise UserError(f"the {name} run {os.path.join(root, name)} failed (exit status "
+                      f"{phase['exit']})")
+  return {"flags": flags, "threshold": threshold, "limit_s": limit_s,
+          "device": _device(cold_dir),
+          "cold": {"first_eval_s": cold["first_eval_s"],
+                   "first_update_s": _first_update_s(cold_dir),
+                   "solve_s": cold["stopped_s"] if solved else None, "solved": solved,
+                   "last_eval_success": last_success(cold["records"], size)},
+          "warm": {"first_eval_s": warm["first_eval_s"],
+                   "first_update_s": _first_update_s(warm_dir)}}
+
+
+def _seconds(x: float | None) -> str:
+  return "-" if x is None else f"{x:.1f} s"
+
+
+def describe(report: dict) -> list[str]:
+  """The report in lines."""
+  cold, warm, solved = report["cold"], report["warm"], report["cold"]["solved"]
+  goal = f"held-out success >= {report['threshold']:.0%}"
+  reach = (f"{goal} after {_seconds(cold['solve_s'])} ({solved['env_steps']:,} env steps, "
+           f"update {solved['update']}, {solved['success']:.0%})" if solved else
+           f"{goal} not reached in {report['limit_s']:.0f} s (last evaluation "
+           f"{cold['last_eval_success']})")
+  return [f"{report['device']}: {reach}",
+          f"cold cache: first evaluation {_seconds(cold['first_eval_s'])}, first update "
+          f"{_seconds(cold['first_update_s'])}",
+          f"warm cache: first evaluation {_seconds(warm['first_eval_s'])}, first update "
+          f"{_seconds(warm['first_update_s'])}"]
+
+
+def main(argv: list[str]) -> int:
+  split = argv.index("--") if "--" in argv else len(argv)
+  p = ArgumentParser(prog="experiments.time_to_solve", description=__doc__.split("\n\n")[0])
+  p.add_argument("--root", default=os.path.join(
+      "runs", f"time-to-solve-{time.strftime('%Y%m%d-%H%M%S')}"))
+  p.add_argument("--threshold", type=float, default=0.9,
+                 help="held-out success that counts as solved (default 0.9)")
+  p.add_argument("--limit-s", type=float, default=540.0,
+                 help="seconds the cold run may take before it is stopped (default 540)")
+  p.add_argument("--out", default=None, help="the JSON report (default ROOT/report.json)")
+  args, flags = p.parse_args(argv[:split]), argv[split + 1:]
+  if "--run" in flags:
+    raise UserError("give the runs' folder as --root (before --), not --run")
+  if not 0.0 <= args.threshold <= 1.0:
+    raise UserError(f"--threshold must be in [0, 1], got {args.threshold}")
+  if args.limit_s <= 0:
+    raise UserError(f"--limit-s must be positive, got {args.limit_s}")
+  if os.path.exists(args.root):
+    raise UserError(f"{args.root} exists: give a new --root (its cache must start empty)")
+  report = measure(args.root, flags, args.threshold, args.limit_s)
+  out = args.out or os.path.join(args.root, "report.json")
+  os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
+  configio.write_atomic(out, json.dumps(report, indent=2))
+  for line in describe(report):
+    print(line)
+  print(f"report: {out}")
+  return 0
+
+
+if __name__ == "__main__":
+  sys.exit(cli(main))
