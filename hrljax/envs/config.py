@@ -7,6 +7,7 @@ them (wall count, minimap shape, substeps) are properties, never stored twice.
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import math
 import typing
 from typing import Literal
@@ -144,6 +145,8 @@ class EnvConfig:
     init_pos_noise: half-width of the uniform noise on the start position (x, y), metres.
     init_heading_noise: half-width of the uniform noise on the start heading, radians.
     init_joint_noise: half-width of the uniform noise on the body's joint angles, radians.
+    physics: MJX's implementation: 'jax' (MJX in JAX) or 'warp' (MuJoCo Warp, which needs
+      warp-lang: `pip install -e '.[warp]'`; see docs/warp.md).
   """
 
   arena: ArenaConfig = ArenaConfig()
@@ -163,6 +166,7 @@ class EnvConfig:
   init_pos_noise: float = 0.1
   init_heading_noise: float = 0.1
   init_joint_noise: float = 0.1
+  physics: Literal["jax", "warp"] = "jax"
 
   @property
   def n_substeps(self) -> int:
@@ -184,6 +188,9 @@ class EnvConfig:
     """Raises ValueError with a one-line message, naming the field (after `prefix`), if the
     config is inconsistent."""
     self.arena.validate(prefix + "arena.")
+    check_choices(self, prefix)
+    if self.physics == "warp" and importlib.util.find_spec("warp") is None:
+      raise ValueError(f"{prefix}physics='warp' needs warp-lang: pip install -e '.[warp]'")
     for name in ("control_dt", "timestep", "minimap_cell", "minimap_length"):
       check_range(prefix + name, getattr(self, name), 0.0, low_open=True)
     for name in ("solver_iterations", "ls_iterations"):

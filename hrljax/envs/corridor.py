@@ -185,14 +185,18 @@ class CorridorEnv:
       experiment may swap in another callable of that signature before anything is traced
       (`experiments/substeps_ab.py`).
     ray_geomgroup: the 6-entry geom-group mask the rays use.
+
+  `batch_size` is the number of envs one `jax.vmap` steps together; only Warp physics
+  (`cfg.physics`) reads it, to size the contact pool its vmapped worlds share (`Substeps`).
   """
 
-  def __init__(self, cfg: EnvConfig, walker: Walker, layouts: str = "train"):
+  def __init__(self, cfg: EnvConfig, walker: Walker, layouts: str = "train",
+               batch_size: int = 1):
     if layouts not in ("train", "eval"):
       raise ValueError(f"layouts must be 'train' or 'eval', got {layouts!r}")
     self.cfg, self.walker, self.layouts = cfg, walker, layouts
     self.mj_model = build_model(cfg, walker)
-    self.substeps = Substeps(self.mj_model, cfg.n_substeps)
+    self.substeps = Substeps(self.mj_model, cfg.n_substeps, cfg.physics, batch_size)
     self.mjx_model = self.substeps.model
     self.ray_geomgroup = ray_geomgroup()
     self._ray_caster = rays.make_caster(self.mj_model, self.ray_geomgroup)
@@ -215,7 +219,7 @@ class CorridorEnv:
     self.pool = pool
     self._pool_centres = jax.vmap(lambda l: arena.wall_centres(l, cfg.arena))(pool)
     self._pool_maps = jax.jit(jax.vmap(lambda l: minimap.course_map(l, cfg)))(pool)
-    self._data0 = mjx.make_data(self.mjx_model, device=jax.local_devices()[0])  # as substeps
+    self._data0 = self.substeps.make_data()
     self._start_needs_forward = _start_needs_forward(m)
 
   @property
@@ -314,8 +318,15 @@ class CorridorEnv:
     timestep behind qpos; rays, minimap, pose, reward and termination read them, so they must
     describe the state returned. Contacts, constraint forces and the accelerometer stay those
     of the last substep; the dynamics are unchanged, as the next `mjx.step` recomputes all of it.
+
+    MJX's Warp implementation has no `com_vel`, `sensor_pos` or `sensor_vel` (they raise
+    'requires JAX backend implementation'), so on Warp this is a full `mjx.forward`: the same
+    positions, velocities and sensors, and contacts and the accelerometer of the state returned
+    as well (the one difference from 'jax': the Ant's accelerometer reading).
     """
     m = self.mjx_model
+    if self.cfg.physics == "warp":
+      return mjx.forward(m, d)
     d = mjx.kinematics(m, d)
     d = mjx.com_pos(m, d)
     d = mjx.sensor_pos(m, d)

@@ -7,15 +7,25 @@ thrown away. Those substeps run on a copy of the model with sensors disabled
 `rne_postconstraint` at every sensor pass, skipping 4 of the 5 passes made its physics about
 20% faster on a CPU (README, Speed). The state after the `n` substeps, `sensordata` included,
 is that of `n` plain `mjx.step`s (tested in `tests/envs/test_substeps.py`).
+
+`impl` picks MJX's implementation: 'jax' (MJX in JAX) or 'warp' (MuJoCo Warp, through MJX's
+FFI; on a CPU device it runs its kernels on the CPU). Warp keeps one contact pool for all the
+worlds that one `jax.vmap` steps together (`DATA_NON_VMAP`: the vmap leaves it unbatched), so
+its data is made for `batch_size` envs (`make_data`) and more envs than that lose contacts.
 """
 
 from __future__ import annotations
 
 import copy
+from typing import Literal
 
 import jax
 import mujoco
 from mujoco import mjx
+
+WARP_CONTACTS_PER_ENV = 48
+"""Contacts each env may hold in Warp's shared pool: MuJoCo Warp's own default per world
+(`nconmax`) for our walkers; the Ant touches with at most 13 candidate pairs."""
 
 
 def without_sensors(m: mujoco.MjModel) -> mujoco.MjModel:
@@ -33,18 +43,41 @@ class Substeps:
     quiet: the `mjx.Model` of the first `n - 1` substeps: `m` with sensors disabled (`model`
       itself when `m` has no sensors).
     n: physics steps per call.
+    impl: MJX's implementation, 'jax' or 'warp'.
+    batch_size: (Warp) how many envs one vmap steps together: sizes the contact pool.
   """
 
-  def __init__(self, m: mujoco.MjModel, n: int):
+  def __init__(self, m: mujoco.MjModel, n: int, impl: Literal["jax", "warp"] = "jax",
+               batch_size: int = 1):
     if n < 1:
       raise ValueError(f"a control step needs at least one physics step, got n={n}")
+    if batch_size < 1:
+      raise ValueError(f"batch_size must be at least 1, got {batch_size}")
     # This process's first device: MJX's default, jax.devices()[0], belongs to process 0 in a
     # multi-process run (hrljax.run.devices); in a single-process run they are the same.
-    here = jax.local_devices()[0]
-    self.model = mjx.put_model(m, impl="jax", device=here)
-    self.quiet = (mjx.put_model(without_sensors(m), impl="jax", device=here) if m.nsensor
-                  else self.model)
+    self._device = jax.local_devices()[0]
+    self._mj_model, self.impl, self.batch_size = m, impl, batch_size
+    self.model = self._put(m)
+    self.quiet = self._put(without_sensors(m)) if m.nsensor else self.model
     self.n = n
+
+  def _put(self, m: mujoco.MjModel) -> mjx.Model:
+    """`m` on the device in this `impl`; Warp's warning that the solver used all its
+    iterations is turned off (ours runs one Newton iteration by design)."""
+    model = mjx.put_model(m, impl=self.impl, device=self._device)
+    if self.impl == "warp":
+      from mujoco.mjx.third_party.mujoco_warp import OverflowType  # pylint: disable=g-import-not-at-top
+      flags = model.opt._impl.warn_overflow & ~OverflowType.ITERATIONS  # pylint: disable=protected-access
+      model = model.tree_replace({"opt._impl.warn_overflow": int(flags)})
+    return model
+
+  def make_data(self) -> mjx.Data:
+    """Fresh `mjx.Data` of one env for `model` (Warp's with a contact pool for `batch_size`
+    envs, which a vmap shares among them)."""
+    if self.impl == "warp":
+      return mjx.make_data(self._mj_model, impl="warp", device=self._device,
+                           naconmax=self.batch_size * WARP_CONTACTS_PER_ENV)
+    return mjx.make_data(self.model, device=self._device)
 
   def __call__(self, d: mjx.Data) -> mjx.Data:
     """Steps one env's `d` `n` times with its controls held."""
