@@ -326,7 +326,10 @@ def make_train(cfg: TrainConfig) -> Trainer:
   """
   cfg.validate()
   walker = get_walker(cfg.body)
-  env, eval_env = (CorridorEnv(cfg.env, walker, pool) for pool in ("train", "eval"))
+  # Every member's envs are stepped by one vmap: Warp physics sizes its shared contact pool so.
+  batch = {"train": cfg.num_envs, "eval": cfg.eval_envs}
+  env, eval_env = (CorridorEnv(cfg.env, walker, pool, batch[pool] * cfg.population_size)
+                   for pool in ("train", "eval"))
   actor = make_actor(cfg, env.action_size)
   return Trainer(cfg=cfg, actor=actor, rollout=Rollout(env, actor, cfg.guide_metric),
                  eval_rollout=Rollout(eval_env, actor, cfg.guide_metric))
