@@ -5,6 +5,7 @@
 #   make bench   [BODY=ball] [ARGS=...]
 #   make study NAME=<study> [SEEDS="0 1 2 3 4"] [BUDGET_S=540] [ARENA=short] [JOBS=N] [ARGS=...]
 #   make test        [TEST_JOBS=2]   (make test-fast: the quick tests alone, under 3 min)
+#   make test-warp   (installs warp-lang, the optional extra; MuJoCo Warp against MJX-JAX, ~3 min)
 PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
@@ -14,7 +15,7 @@ opt = $(if $($(1)),--$(2) $($(1)))
 TRAIN_FLAGS = $(call opt,BODY,body) $(call opt,AGENT,agent) $(call opt,STEPS,total-steps) \
               $(call opt,SEED,seed) $(call opt,SEEDS,seeds) $(call opt,RUN,run)
 
-.PHONY: setup train transfer render bench test test-fast clean-venv
+.PHONY: setup train transfer render bench test test-fast test-warp clean-venv
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -51,6 +52,10 @@ test: $(STAMP)
 
 test-fast: $(STAMP)
 	$(PYTEST) -m "not slow" tests
+
+test-warp: $(STAMP)
+	$(PY) -m pip install -q -e '.[dev,warp]'
+	$(PYTEST) tests/envs/test_warp.py
 
 clean-venv:
 	rm -rf $(VENV)

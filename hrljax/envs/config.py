@@ -122,6 +122,9 @@ ArenaName = Literal["full", "short"]
 ARENAS: dict[str, ArenaConfig] = {"full": ArenaConfig(), "short": SHORT_ARENA}
 assert tuple(ARENAS) == typing.get_args(ArenaName)
 
+Physics = Literal["jax", "warp"]
+"""MJX's implementations: 'jax' (MJX in JAX) and 'warp' (MuJoCo Warp through MJX's FFI)."""
+
 
 @dataclasses.dataclass(frozen=True)
 class EnvConfig:
@@ -166,7 +169,7 @@ class EnvConfig:
   init_pos_noise: float = 0.1
   init_heading_noise: float = 0.1
   init_joint_noise: float = 0.1
-  physics: Literal["jax", "warp"] = "jax"
+  physics: Physics = "jax"
 
   @property
   def n_substeps(self) -> int:

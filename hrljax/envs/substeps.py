@@ -17,11 +17,12 @@ its data is made for `batch_size` envs (`make_data`) and more envs than that los
 from __future__ import annotations
 
 import copy
-from typing import Literal
 
 import jax
 import mujoco
 from mujoco import mjx
+
+from hrljax.envs.config import Physics
 
 WARP_CONTACTS_PER_ENV = 48
 """Contacts each env may hold in Warp's shared pool: MuJoCo Warp's own default per world
@@ -47,7 +48,7 @@ class Substeps:
     batch_size: (Warp) how many envs one vmap steps together: sizes the contact pool.
   """
 
-  def __init__(self, m: mujoco.MjModel, n: int, impl: Literal["jax", "warp"] = "jax",
+  def __init__(self, m: mujoco.MjModel, n: int, impl: Physics = "jax",
                batch_size: int = 1):
     if n < 1:
       raise ValueError(f"a control step needs at least one physics step, got n={n}")
