@@ -49,7 +49,7 @@ def train_config(cfg: BenchConfig, num_envs: int, members: int | None = None) ->
   seeds `cfg.seed`, `cfg.seed` + 1, ...); its env is the one every part steps."""
   seeds = () if members is None else tuple(range(cfg.seed, cfg.seed + members))
   return TrainConfig(body=cfg.body, num_envs=num_envs, seed=cfg.seed, seeds=seeds,
-                     env=make_config(cfg.arena))
+                     env=make_config(cfg.arena, physics=cfg.physics))
 
 
 def validate(cfg: BenchConfig) -> None:
@@ -80,8 +80,8 @@ class Bench:
 
   def __init__(self, cfg: BenchConfig):
     self.cfg = cfg
-    self.env_cfg = make_config(cfg.arena)
-    self.env = make_env(cfg.body, config=self.env_cfg)
+    self.env_cfg = make_config(cfg.arena, physics=cfg.physics)
+    self.env = make_env(cfg.body, config=self.env_cfg, batch_size=max(cfg.num_envs))
     self.substeps = self.env_cfg.n_substeps
     self._reset = jax.jit(jax.vmap(self.env.reset))
 
@@ -103,9 +103,9 @@ class Bench:
     return Result(part, num_envs, num_envs * self.cfg.steps, self.substeps, timing)
 
   def _part_floor(self, num_envs: int) -> Result:
-    floor = FloorEnv(self.env_cfg, self.env.walker)
-    batch = lambda d: jax.tree.map(lambda x: jnp.broadcast_to(x, (num_envs,) + x.shape), d)
-    state = jax.jit(lambda: batch(floor.start()))()
+    floor = FloorEnv(self.env_cfg, self.env.walker, batch_size=num_envs)
+    # A vmap, not a broadcast of every leaf: Warp's data has fields a vmap leaves unbatched.
+    state = jax.jit(jax.vmap(lambda _: floor.start()))(jnp.arange(num_envs))
     return self._rollout("floor", num_envs, floor_rollout(floor, num_envs, self.cfg.steps), state)
 
   def _part_a(self, num_envs: int) -> Result:

@@ -6,7 +6,7 @@ import dataclasses
 import typing
 from typing import Literal
 
-from hrljax.envs.config import ArenaName
+from hrljax.envs.config import ArenaName, Physics
 
 Part = Literal["floor", "a", "b", "c", "d"]
 PARTS: tuple[str, ...] = typing.get_args(Part)
@@ -98,6 +98,8 @@ class BenchConfig:
     num_envs: parallel envs; several sweep the cost. Default: 64 on CPU, 1024 4096 on GPU.
     parts: which parts to measure (see `PARTS`); they always run in the order of `PARTS`.
     arena: the corridor preset. Default: 'short' on CPU, 'full' on GPU.
+    physics: MJX's implementation every part steps: 'jax' or 'warp' (MuJoCo Warp, the optional
+      extra; docs/warp.md). Its contact pool is sized for the largest `num_envs`.
     steps: env steps per timed call of `floor`, (a) and (b). Default: 10 on CPU, 100 on GPU.
     reps: timed calls (after two warm-up calls); the median is reported. Default: 5.
     brax_updates_per_epoch: PPO updates (one rollout of num_envs x unroll_length steps each)
@@ -128,6 +130,7 @@ class BenchConfig:
   num_envs: tuple[int, ...] | None = None
   parts: tuple[Part, ...] = PARTS
   arena: ArenaName | None = None
+  physics: Physics = "jax"
   steps: int | None = None
   reps: int | None = None
   brax_updates_per_epoch: int = 1

@@ -38,7 +38,8 @@ def build_floor(cfg: EnvConfig, walker: Walker) -> mujoco.MjModel:
 
 
 class FloorEnv:
-  """Physics only: `physics_step` is the corridor's without the wall proxy.
+  """Physics only: `physics_step` is the corridor's without the wall proxy (in `cfg.physics`;
+  `batch_size` as `CorridorEnv`'s).
 
   Attributes:
     mj_model: the compiled model.
@@ -48,16 +49,16 @@ class FloorEnv:
     n_substeps: physics steps per env step.
   """
 
-  def __init__(self, cfg: EnvConfig, walker: Walker):
+  def __init__(self, cfg: EnvConfig, walker: Walker, batch_size: int = 1):
     self.mj_model = build_floor(cfg, walker)
-    self.substeps = Substeps(self.mj_model, cfg.n_substeps)
+    self.substeps = Substeps(self.mj_model, cfg.n_substeps, cfg.physics, batch_size)
     self.mjx_model = self.substeps.model
     self.action_size = walker.action_size
     self.n_substeps = cfg.n_substeps
 
   def start(self) -> mjx.Data:
     """mjx.Data at the model's reference pose, kinematics computed."""
-    return mjx.forward(self.mjx_model, mjx.make_data(self.mjx_model))
+    return mjx.forward(self.mjx_model, self.substeps.make_data())
 
   def physics_step(self, data: mjx.Data, action: jax.Array) -> mjx.Data:
     """`n_substeps` physics steps with controls `action` (action_size,) clipped to [-1, 1], as

@@ -363,8 +363,9 @@ def markdown(meta: Meta, results: list[Result], populations: list[PopulationRow]
   lines = [f"# hrljax benchmark: {meta.body} on {meta.device_kind} ({meta.backend}), {meta.date}",
            "",
            f"jax {v.get('jax')}, mujoco {v.get('mujoco')}, mujoco-mjx {v.get('mujoco-mjx')}, "
-           f"brax {v.get('brax')}; arena {cfg.get('arena')}; median of {cfg.get('reps')} timed "
-           "calls after 2 warm-up calls; one env step = one 0.05 s control step."]
+           f"brax {v.get('brax')}; arena {cfg.get('arena')}, physics {cfg.get('physics', 'jax')}; "
+           f"median of {cfg.get('reps')} timed calls after 2 warm-up calls; one env step = one "
+           "0.05 s control step."]
   if results or not populations:
     lines += _results_lines(meta, results)
   if populations:

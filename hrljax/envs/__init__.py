@@ -33,13 +33,15 @@ def make_config(arena: str | ArenaConfig = "full", **overrides) -> EnvConfig:
 
 
 def make_env(body: str, layouts: str = "train", config: EnvConfig | None = None,
-             **overrides) -> CorridorEnv:
+             batch_size: int = 1, **overrides) -> CorridorEnv:
   """Builds the corridor env with the walker called `body`.
 
   Args:
     body: one of `BODIES`.
     layouts: 'train' draws layouts from the training pool, 'eval' from the held-out pool.
     config: a full config; when given, `overrides` must be empty.
+    batch_size: how many envs one `jax.vmap` steps together (Warp physics sizes its contact
+      pool for them; see `CorridorEnv`).
     **overrides: `arena` ('full', 'short' or an `ArenaConfig`) and any `EnvConfig` field.
 
   Raises:
@@ -53,7 +55,7 @@ def make_env(body: str, layouts: str = "train", config: EnvConfig | None = None,
     raise ValueError("give either config or overrides, not both")
   else:
     config.validate()
-  return CorridorEnv(config, walker, layouts)
+  return CorridorEnv(config, walker, layouts, batch_size)
 
 
 __all__ = ["ARENAS", "ArenaConfig", "ArenaName", "BODIES", "CorridorEnv", "EnvConfig", "EnvInfo",

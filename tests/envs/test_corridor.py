@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import mujoco
 import numpy as np
@@ -367,3 +369,14 @@ def test_where_keeps_what_the_next_step_reads(bodies):
     for p, q in zip(jax.tree.leaves(getattr(x, name)), jax.tree.leaves(getattr(y, name))):
       np.testing.assert_array_equal(p, q, err_msg=name)
   np.testing.assert_array_equal(x.data.qpos, y.data.qpos)
+
+
+def test_physics_choice_is_validated(monkeypatch):
+  """An unknown physics is refused with the choices; 'warp' without warp-lang with how to
+  install it."""
+  with pytest.raises(ValueError, match="physics must be one of 'jax', 'warp'"):
+    make_config("short", physics="cpp")
+  cfg = make_config("short")
+  monkeypatch.setattr("importlib.util.find_spec", lambda name: None)
+  with pytest.raises(ValueError, match=r"physics='warp' needs warp-lang"):
+    dataclasses.replace(cfg, physics="warp").validate()

@@ -11,14 +11,15 @@ iterations) it stays within 1e-2, so the gap is the unconverged solver, not the 
 
 from __future__ import annotations
 
-import dataclasses
 import functools
+import json
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from hrljax.bench.cli import main as bench_main
 from hrljax.envs import make_config
 from hrljax.envs.corridor import CorridorEnv
 from hrljax.envs.walkers import get_walker
@@ -89,12 +90,15 @@ def test_ant_on_warp_follows_mjx_jax_with_a_converged_solver():
   assert qpos.max() < 1e-3 and qvel.max() < 2e-2 and rays.max() < 5e-2, (qpos, qvel, rays)
 
 
-def test_physics_choice_is_validated(monkeypatch):
-  """An unknown physics is refused with the choices; 'warp' without warp-lang with how to
-  install it."""
-  with pytest.raises(ValueError, match="physics must be one of 'jax', 'warp'"):
-    make_config("short", physics="cpp")
-  cfg = make_config("short")
-  monkeypatch.setattr("importlib.util.find_spec", lambda name: None)
-  with pytest.raises(ValueError, match=r"physics='warp' needs warp-lang"):
-    dataclasses.replace(cfg, physics="warp").validate()
+@pytest.mark.slow
+@pytest.mark.parametrize("body", ["ball", "ant"])
+def test_the_bench_steps_every_physics_part_on_warp(body, tmp_path):
+  """`make bench ARGS="--physics warp"`: floor, (a) and (b) run (the floor's start batched by a
+  vmap, which leaves Warp's shared fields unbatched), none skipped."""
+  out = str(tmp_path / "bench")
+  assert bench_main(["--body", body, "--physics", "warp", "--parts", "floor", "a", "b",
+                     "--num-envs", "4", "--steps", "2", "--reps", "1", "--out", out]) == 0
+  data = json.load(open(out + ".json"))
+  assert [r["part"] for r in data["results"]] == ["floor", "a", "b"]
+  assert all(r["env_steps_per_s"] > 0 for r in data["results"]), data["results"]
+  assert data["meta"]["config"]["bench"]["physics"] == "warp"
