@@ -103,6 +103,9 @@ def main(argv: list[str]) -> int:
   cfg = args.config
   cfg.validate()  # before the placement reads its sizes
   placement = devices.placement(args.devices, cfg.num_envs, cfg.population_size, args.shard)
+  if args.run is None and jax.process_count() > 1:
+    raise UserError(f"a run of {jax.process_count()} processes needs --run (RUN=): the same "
+                    f"directory, on a file system every host shares, in every process")
   summary = loop.train(cfg, args.run or rundir.default_run_dir(cfg),
                        time_budget_s=args.time_budget_s, placement=placement)
   return 0 if summary else 1

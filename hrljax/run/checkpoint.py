@@ -12,6 +12,13 @@ Each checkpoint folder also holds `DIGEST_FILE`, the SHA-256 of every other file
 once orbax has committed the folder: `restore` refuses a checkpoint whose files differ from it
 (truncated, overwritten, missing) before orbax reads any of them, and `restore_newest` falls
 back to the newest checkpoint that reads.
+
+In a multi-process run (`hrljax.run.devices`) every process calls `save` alike, with the same
+global (replicated) arrays: one orbax manager over all processes writes each array once (from
+its first replica, on process 0) and commits the folder, process 0 alone then writes its
+digest, and a barrier holds every process until it is there.
+Everything else (`latest_update`, `updates`, `restore`, `leaves`) any process calls by itself,
+through a manager of its own process alone, reading what the shared file system holds.
 """
 
 from __future__ import annotations
@@ -30,6 +37,7 @@ import orbax.checkpoint as ocp
 from flax import struct
 
 from hrljax.hrl import ppo
+from hrljax.run import devices
 
 KEEP = 3
 """Checkpoints kept per run (older ones are deleted once a newer one is complete)."""
@@ -70,24 +78,32 @@ def like(init_levels: Callable[[jax.Array], tuple], size: int = 1) -> Checkpoint
 
 
 @contextlib.contextmanager
-def _manager(directory: str) -> Iterator[ocp.CheckpointManager]:
-  """An orbax manager of `directory`, its log lines held back (it logs an error line for every
-  damaged checkpoint it lists; `restore` reports those itself, in one line)."""
+def _manager(directory: str, every_process: bool = False) -> Iterator[ocp.CheckpointManager]:
+  """An orbax manager of `directory` (`_orbax_manager`), its log lines held back (it logs an
+  error line for every damaged checkpoint it lists; `restore` reports those itself, in one
+  line)."""
   absl = logging.getLogger("absl")
   level = absl.level
   absl.setLevel(logging.CRITICAL)
   try:
-    with _orbax_manager(directory) as m:
+    with _orbax_manager(directory, every_process) as m:
       yield m
   finally:
     absl.setLevel(level)
 
 
-def _orbax_manager(directory: str) -> ocp.CheckpointManager:
+def _orbax_manager(directory: str, every_process: bool) -> ocp.CheckpointManager:
+  """A manager over every process (`every_process`: each must make the same calls, which
+  wait on each other), or, in a multi-process run, over this process alone (no barriers)."""
+  alone = {}
+  if jax.process_count() > 1 and not every_process:
+    me = jax.process_index()
+    alone = {"multiprocessing_options": ocp.options.MultiprocessingOptions(
+        primary_host=me, active_processes={me})}
   return ocp.CheckpointManager(
       os.path.abspath(directory), item_handlers=ocp.StandardCheckpointHandler(),
       options=ocp.CheckpointManagerOptions(max_to_keep=KEEP, create=True,
-                                           enable_async_checkpointing=False))
+                                           enable_async_checkpointing=False, **alone))
 
 
 def latest_update(directory: str) -> int | None:
@@ -111,20 +127,30 @@ def save(directory: str, ckpt: Checkpoint) -> None:
   and renames it when complete, so a crash never leaves a half-written checkpoint as the
   latest (one killed before its digest is written is read without the check).
 
-  Arrays placed on several devices (`hrljax.run.devices`: replicated) are saved as host
-  copies, so that the checkpoint reads on any topology (`leaves` included)."""
+  Arrays placed on several devices of one process (`hrljax.run.devices`: replicated) are saved
+  as host copies. In a multi-process run every process calls `save` with the same global
+  (replicated) `ckpt`, saved as it is: orbax there refuses arrays local to one process, which
+  host copies of brax's normaliser counts turn back into (`UInt64` casts its fields with
+  `jnp.uint32`); orbax writes each array from its first replica, process 0 writes the digest,
+  and every process returns once it is written. Either reads on any topology (`restore`,
+  `leaves`)."""
   step = int(ckpt.update)
-  if any(len(x.sharding.device_set) > 1 for x in jax.tree.leaves(ckpt)
-         if isinstance(x, jax.Array)):
+  if jax.process_count() == 1 and any(len(x.sharding.device_set) > 1 for x in
+                                      jax.tree.leaves(ckpt) if isinstance(x, jax.Array)):
     ckpt = jax.device_get(ckpt)
-  with _manager(directory) as m:
+  devices.sync(f"hrljax: checkpoint {step}")  # orbax's own barriers are gloo's (30 s)
+  with _manager(directory, every_process=True) as m:
     m.save(step, args=ocp.args.StandardSave(ckpt), force=True)
     m.wait_until_finished()
-  folder = os.path.join(directory, str(step))
-  tmp = os.path.join(folder, DIGEST_FILE + ".tmp")
-  with open(tmp, "w") as f:
-    json.dump(_digest(folder), f, indent=0)
-  os.replace(tmp, os.path.join(folder, DIGEST_FILE))
+  try:
+    if devices.is_primary():
+      folder = os.path.join(directory, str(step))
+      tmp = os.path.join(folder, DIGEST_FILE + ".tmp")
+      with open(tmp, "w") as f:
+        json.dump(_digest(folder), f, indent=0)
+      os.replace(tmp, os.path.join(folder, DIGEST_FILE))
+  finally:
+    devices.sync(f"hrljax: checkpoint {step} digest")
 
 
 def _digest(folder: str) -> dict[str, str]:
@@ -239,10 +265,14 @@ def leaves(directory: str, update: int | None = None) -> dict[str, np.ndarray]:
     FileNotFoundError: when `directory` holds no checkpoint.
     Unreadable: as `restore`.
   """
+  here = jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
   with _manager(directory) as m:
     step, folder = _checked_step(m, directory, update)
-    try:
-      tree = m.restore(step, args=ocp.args.StandardRestore())
+    try:  # onto this process's first device (a multi-process save's arrays name its devices)
+      saved = m.item_metadata(step).tree
+      abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=here),
+                              saved)
+      tree = m.restore(step, args=ocp.args.StandardRestore(abstract))
     except Exception as e:  # as in `restore`
       raise Unreadable(f"{folder}: {_first_line(e)}") from e
   return {jax.tree_util.keystr(path): np.asarray(x)

@@ -26,9 +26,12 @@ checkpoints hold host-independent, replicated arrays (`checkpoint.restore` reads
 device whatever wrote them).
 
 Several hosts: `initialize` joins the processes named by `COORDINATOR_VAR`, `NUM_PROCESSES_VAR`
-and `PROCESS_ID_VAR` (`jax.distributed.initialize`) before anything else touches JAX; a run of
-several processes is then refused before it writes anything (`check_single_process`), because
-its checkpoints cannot be written yet (docs/devices.md).
+and `PROCESS_ID_VAR` (`jax.distributed.initialize`) before anything else touches JAX; the mesh
+then spans every process's devices. Every process runs the same loop on the same run directory
+(a file system all hosts share): process 0 alone writes it (`is_primary`: config, metrics,
+plots, summary, lock, checkpoint digests), every process takes part in each checkpoint's save
+(orbax writes each array once) and reads the checkpoints by itself, and all stop at the same
+update (`agreed`). docs/devices.md, "Several hosts".
 """
 
 from __future__ import annotations
@@ -112,22 +115,64 @@ def initialize(environ: Mapping[str, str] | None = None) -> bool:
   return True
 
 
-MULTI_PROCESS_REFUSAL = (
-    "{n} processes joined this run (jax.distributed), but a multi-process run cannot "
-    "checkpoint yet (orbax refuses host-local arrays in a multi-process save; docs/devices.md): "
-    "train on one host with --devices N")
-"""The one-line refusal of a run of several processes, until their checkpoints are written."""
+def is_primary() -> bool:
+  """Whether this process writes the run directory (config, metrics, plots, summary, lock,
+  checkpoint digests): process 0, the only one of a single-process run."""
+  return jax.process_index() == 0
 
 
-def check_single_process() -> None:
-  """Refuses a multi-process run before it writes anything: process 0's first checkpoint would
-  fail (or wait on the others) after minutes of training (docs/devices.md, multi-host status).
+SYNC_TIMEOUT_S = 3600
+"""How long `sync` waits for the other processes: longer than any compile (a process can
+compile for many minutes while the others, their executables from the persistent cache,
+wait)."""
 
-  Raises:
-    UserError: when `jax.process_count() > 1`.
-  """
-  if jax.process_count() > 1:
-    raise UserError(MULTI_PROCESS_REFUSAL.format(n=jax.process_count()))
+_syncs = [0]  # barriers passed: every process passes the same ones in the same order
+
+
+def sync(name: str) -> None:
+  """Waits until every process reaches `sync(name)` (nothing in a single-process run).
+
+  A barrier of the coordination service (orbax's), not a collective over the devices: on CPUs
+  gloo gives up on a peer after 30 s, which one process's compile or file writes can exceed
+  (`jax.experimental.multihost_utils.sync_global_devices` is such a collective)."""
+  if jax.process_count() == 1:
+    return
+  import orbax.checkpoint as ocp
+  _syncs[0] += 1
+  wait = ocp.multihost.get_barrier_sync_fn(processes=set(range(jax.process_count())))
+  wait(key=f"{name} #{_syncs[0]}", timeout_ms=SYNC_TIMEOUT_S * 1000)
+
+
+def primary_first(primary: Callable[[], Any], follower: Callable[[], Any]) -> Any:
+  """Runs `primary()` in process 0, then, once it is done (or failed), `follower()` in every
+  other process; returns what this process's call returned. A single-process run calls
+  `primary()` alone."""
+  if jax.process_count() == 1:
+    return primary()
+  if is_primary():
+    try:
+      return primary()
+    finally:
+      sync("hrljax: primary first")
+  sync("hrljax: primary first")
+  return follower()
+
+
+STOP_SIGNALS = (None, "SIGTERM", "SIGINT")
+"""What `agreed` sends of the signal that asked to stop."""
+
+
+def agreed(out_of_time: bool, stop_by: str | None) -> tuple[bool, str | None]:
+  """`out_of_time` and `stop_by` agreed by every process (as they are in a single-process run):
+  out of time when any process's clock says so, stopped by the signal of the first process
+  (by index) that one reached, so that all processes of a run stop at the same update."""
+  if jax.process_count() == 1:
+    return out_of_time, stop_by
+  from jax.experimental import multihost_utils
+  mine = np.array([int(out_of_time), STOP_SIGNALS.index(stop_by)], np.int32)
+  every = np.asarray(multihost_utils.process_allgather(mine)).reshape(-1, 2)
+  signals = [STOP_SIGNALS[int(i)] for i in every[:, 1] if i]
+  return bool(every[:, 0].any()), (signals[0] if signals else None)
 
 
 def check_count(devices: int | None) -> int:
@@ -271,6 +316,27 @@ class Jitted:
   evaluate: Callable[..., Any]
 
 
+def _compiled_together(fn: Callable[..., Any], name: str) -> Callable[..., Any]:
+  """`fn` (jitted), whose first call in a multi-process run compiles it (`lower`, `compile`,
+  which the call then reuses) and waits for every process to have compiled it before running
+  it: on CPUs a process whose executable came from the persistent compilation cache would
+  otherwise wait in the first collective, and gloo gives up after 30 s. (On CPUs the cache
+  serves process 0 alone: JAX writes entries from process 0 only, and the CPU topology's
+  fingerprint in the key differs by process.) A single-process run gets `fn` itself."""
+  if jax.process_count() == 1:
+    return fn
+  compiled = []
+
+  def call(*args):
+    if not compiled:
+      fn.lower(*args).compile()
+      sync(f"hrljax: compiled {name}")
+      compiled.append(name)
+    return fn(*args)
+
+  return call
+
+
 def jit(pop, where: Placement) -> Jitted:
   """`pop`'s (a `Population`) init, restart, update and evaluation jitted with the shardings of
   `where`: states come out placed (`Placement.state`), metrics and evaluations replicated (a
@@ -280,12 +346,13 @@ def jit(pop, where: Placement) -> Jitted:
   state = where.state(shape)
   metrics = where.replicate(jax.eval_shape(pop.update, shape)[1])
   init = jax.jit(pop.init)
-  restart = jax.jit(pop.restart, out_shardings=state)
-  update = jax.jit(pop.update, in_shardings=(state,), out_shardings=(state, metrics),
-                   donate_argnums=0)
+  restart = _compiled_together(jax.jit(pop.restart, out_shardings=state), "restart")
+  update = _compiled_together(jax.jit(pop.update, in_shardings=(state,),
+                                      out_shardings=(state, metrics), donate_argnums=0),
+                              "update")
   hl = None if shape.hl is None else shape.hl.params
-  evaluate = jax.jit(pop.evaluate_params, out_shardings=where.replicate(
-      jax.eval_shape(pop.evaluate_params, hl, shape.ll.params, keys)))
+  evaluate = _compiled_together(jax.jit(pop.evaluate_params, out_shardings=where.replicate(
+      jax.eval_shape(pop.evaluate_params, hl, shape.ll.params, keys))), "evaluate")
 
   def placed_init(keys, hl=None, ll=None):
     return where.put(init(keys, hl, ll), state)

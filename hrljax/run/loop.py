@@ -7,10 +7,16 @@ checkpoint, dropping the metrics past it); SIGTERM or SIGINT (a checkpoint at th
 boundary, then a normal return); a damaged newest checkpoint (the previous one, with a
 warning); updates that turn non-finite (skipped, counted, and `MAX_SKIPPED_UPDATES` in a row
 stop the run); a second process on the same directory (refused).
+
+A run of several processes (`hrljax.run.devices`, `jax.distributed`) runs this loop in every
+process alike: process 0 alone holds the lock and writes the run directory, every process
+saves each checkpoint together (`checkpoint.save`) and reads them by itself, and all stop at
+the same update (`devices.agreed`).
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import json
@@ -169,9 +175,11 @@ def _start_state(cfg: TrainConfig, fns: Compiled, ckpt_dir: str, resume: bool,
     raise UserError(f"{e}: the run cannot resume (a new RUN= starts over)") from e
   except ValueError as e:
     raise UserError(str(e)) from e
+  devices.sync("hrljax: restored")  # before process 0 moves any checkpoint the others read
   for step, why in unreadable:
-    log(f"warning: checkpoint {why}; moved to {checkpoint.set_aside(ckpt_dir, step)}, "
-        f"resuming from update {int(saved.update)}")
+    where = checkpoint.set_aside(ckpt_dir, step) if devices.is_primary() else "aside"
+    log(f"warning: checkpoint {why}; moved to {where}, resuming from update "
+        f"{int(saved.update)}")
   log(f"resuming {os.path.dirname(ckpt_dir)} at update {int(saved.update)}")
   return fns.restart(TrainState(hl=saved.hl, ll=saved.ll, carry=state.carry, rng=saved.rng,
                                 update=saved.update))
@@ -239,7 +247,8 @@ def _check_skips(run_dir: str, ckpt_dir: str, u: int, skips: int) -> None:
 
 
 def _write_summary(run_dir: str, summary: dict[str, Any]) -> None:
-  configio.write_atomic(os.path.join(run_dir, rundir.SUMMARY_FILE), json.dumps(summary, indent=2))
+  if devices.is_primary():
+    configio.write_atomic(os.path.join(run_dir, rundir.SUMMARY_FILE), json.dumps(summary, indent=2))
 
 
 def train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None = None,
@@ -261,7 +270,9 @@ def train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None = None,
       ends this many seconds after the call, setup and compiles included, e.g. to fit a
       command limit.
     log: where one-line messages go.
-    placement: the local devices to train on (`devices.placement`); None: one device.
+    placement: the devices to train on (`devices.placement`); None: one device. In a
+      multi-process run (`devices.initialize`) every process calls `train` alike, with the
+      same arguments; process 0 alone writes the run directory and holds its lock.
 
   Returns:
     The run's summary (also written to `summary.json`); after SIGTERM or SIGINT, that of the
@@ -271,18 +282,17 @@ def train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None = None,
     ValueError: on an invalid `cfg` (validated here, where every run enters: the command line,
       a transfer, a study and a library call alike), before anything is written.
     UserError: on a directory that cannot take the run (`rundir.check_run_dir`), one another
-      process trains in, a negative time budget, or several processes
-      (`devices.check_single_process`), before anything is written.
+      process trains in, or a negative time budget, before anything is written.
     RunFailed: after `MAX_SKIPPED_UPDATES` non-finite updates in a row.
   """
   t_start = time.time()
   cfg.validate()
-  devices.check_single_process()
   if time_budget_s is not None and not time_budget_s >= 0:
     raise UserError(f"--time-budget-s must be >= 0, got {time_budget_s}")
   rundir.check_run_dir(run_dir, cfg)
   rundir.make_dir(run_dir)
-  with lock.hold(run_dir), _StopOnSignals() as stop:
+  held = lock.hold(run_dir) if devices.is_primary() else contextlib.nullcontext()
+  with held, _StopOnSignals() as stop:
     return _train(cfg, run_dir, hl, ll, source, time_budget_s, log, stop, t_start, placement)
 
 
@@ -299,7 +309,8 @@ class _Report:
   def __init__(self, run_dir: str, cfg: TrainConfig, fns: Compiled, start: int):
     self.run_dir, self.cfg, self.fns, self.start = run_dir, cfg, fns, start
     size, per_update = cfg.population_size, cfg.steps_per_update
-    self.record = metrics.MetricsLog(run_dir, start, size)
+    self.record = (metrics.MetricsLog(run_dir, start, size) if devices.is_primary()
+                   else metrics.NoLog())
     self.bar = metrics.Progress(cfg.num_updates * per_update, start * per_update,
                                 f"{cfg.agent}-{cfg.body}" + (f" x{size}" if size > 1 else ""))
     self.eval_keys = member_keys(cfg.member_seeds, EVAL_KEY_OFFSET)
@@ -316,14 +327,16 @@ class _Report:
     scalars = [_eval_scalars(ev, i) for i in range(size)]
     for i, sc in enumerate(scalars):
       self.record.write("eval", u, u * per_update, sc, member=i)
-    plots.learning_curve(self.run_dir,
-                         f"{cfg.agent} on {cfg.body} ({os.path.basename(self.run_dir)})")
+    if devices.is_primary():
+      plots.learning_curve(self.run_dir,
+                           f"{cfg.agent} on {cfg.body} ({os.path.basename(self.run_dir)})")
     succ = [sc["success"] for sc in scalars]
     spread = "" if size == 1 else f" (members {100 * min(succ):.0f}-{100 * max(succ):.0f}%)"
     self.bar.write(f"update {u}  env steps {u * per_update:,}  held-out return "
                    f"{np.mean([sc['return'] for sc in scalars]):.1f}  success "
                    f"{100 * np.mean(succ):.0f}%{spread}")
     self.last_eval, self.window = scalars, _Window(size)
+    devices.sync("hrljax: evaluated")  # the others wait here, not in a collective, for the plot
 
   def update(self, u: int, m, dt: float) -> None:
     """Records update `u`'s (P,) metrics `m`, which took `dt` seconds, and advances the bar."""
@@ -359,9 +372,11 @@ class _Report:
 def _resume(cfg: TrainConfig, run_dir: str, hl: LevelParams | None, ll: LevelParams | None,
             source: Source | None, log, placement: devices.Placement | None
             ) -> tuple[Compiled, TrainState] | dict[str, Any]:
-  """Prepares `run_dir` and the state to train from: a fresh one, or the newest checkpoint's;
-  or, for a run already complete, its summary."""
-  resumed = rundir.prepare_run_dir(run_dir, cfg, source)
+  """Prepares `run_dir` (process 0 writes it, the others check it after) and the state to
+  train from: a fresh one, or the newest checkpoint's; or, for a run already complete, its
+  summary."""
+  resumed = devices.primary_first(lambda: rundir.prepare_run_dir(run_dir, cfg, source),
+                                  lambda: rundir.check_run_dir(run_dir, cfg))
   ckpt_dir = os.path.join(run_dir, rundir.CHECKPOINT_DIR)
   saved_update = checkpoint.latest_update(ckpt_dir) if resumed else None
   finished = _finished_summary(run_dir, cfg, saved_update)
@@ -392,7 +407,8 @@ def _train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None, ll: LevelPara
            source: Source | None, time_budget_s: float | None, log, stop: _StopOnSignals,
            t_start: float, placement: devices.Placement | None) -> dict[str, Any]:
   """`train` inside the run directory's lock: resume, then step, report, evaluate and
-  checkpoint until the run is complete, its time budget is spent or a signal asks to stop."""
+  checkpoint until the run is complete, its time budget is spent or a signal asks to stop
+  (in every process at the same update, `devices.agreed`)."""
   resumed = _resume(cfg, run_dir, hl, ll, source, log, placement)
   if isinstance(resumed, dict):
     return resumed
@@ -410,6 +426,7 @@ def _train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None, ll: LevelPara
       report.update(u, m, dt)
       _check_skips(run_dir, ckpt_dir, u, skips)
       out_of_time = time_budget_s is not None and time.time() - t_start > time_budget_s
+      out_of_time, stop.by = devices.agreed(out_of_time, stop.by)
       last = u == cfg.num_updates or out_of_time or stop.by is not None
       if u % cfg.eval_every == 0 or (last and stop.by is None):
         report.evaluate(state, u)
@@ -431,6 +448,7 @@ def _train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None, ll: LevelPara
     raise
   finally:
     report.close()
+  devices.sync("hrljax: metrics closed")  # the others' summaries read process 0's metrics
   summary = report.summary(u, time.time() - t_start)
   _write_summary(run_dir, summary)
   if stop.by is None:

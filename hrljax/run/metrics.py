@@ -147,6 +147,18 @@ class MetricsLog:
       tb.close()
 
 
+class NoLog:
+  """A `MetricsLog` that records nothing: what the processes but the first of a multi-process
+  run (`hrljax.run.devices`) write to."""
+
+  def write(self, kind: str, update: int, env_steps: int, scalars: dict[str, float],
+            member: int = 0) -> None:
+    """Drops the record."""
+
+  def close(self) -> None:
+    """Nothing to close."""
+
+
 class Progress:
   """A tqdm bar over env steps showing steps/s, ETA, recent episode return and success."""
 
