@@ -47,7 +47,9 @@ SLOW_TESTS = (
     "tests/bench/test_population_rows.py::test_populations_of_one_and_two_end_to_end",
     "tests/experiments/test_study.py::test_a_tiny_study_end_to_end",
     "tests/run/test_devices.py::test_four_devices_train_as_one_and_their_checkpoints_move_"
-    "between_counts")
+    "between_counts",
+    "tests/run/test_devices.py::test_two_processes_train_one_run_killed_resumed_and_read_on_"
+    "one_device")
 """Single tests of that kind in otherwise quick modules (parametrized ones by their name)."""
 
 

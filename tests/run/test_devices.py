@@ -1,21 +1,23 @@
 """Several devices and several processes for one run (`hrljax.run.devices`): on CPUs forced to
 four devices (`--xla_force_host_platform_device_count`, in subprocesses), a run trains as on
 one device, its checkpoints resume on one device and back, and two processes of two devices
-each train it as one; bad device counts and batches are one-line errors."""
+each train it as one, killed and resumed; bad device counts and batches are one-line errors."""
 
 from __future__ import annotations
 
 import os
+import re
 import socket
 import subprocess
 import sys
+import time
 
 import jax
 import numpy as np
 import pytest
 
 from hrljax.hrl.population import Population
-from hrljax.run import checkpoint, devices, loop, metrics, rundir
+from hrljax.run import checkpoint, devices, lock, loop, metrics, plots, rundir
 from hrljax.run.errors import UserError
 
 from tests.run.conftest import REFERENCE_UPDATES, tiny_config, tiny_flags
@@ -191,22 +193,77 @@ def _free_port() -> int:
     return s.getsockname()[1]
 
 
-def test_two_processes_are_refused_before_anything_is_written(tmp_path):
-  """Two processes joined by `jax.distributed` (the documented variables, gloo collectives
-  between them): each exits 2 with the one-line refusal (their checkpoints cannot be written
-  yet, docs/devices.md) and the run directory is never created."""
-  run = str(tmp_path / "run")
+def _two_processes(run: str, updates: int) -> list[subprocess.Popen]:
+  """Two `hrljax.train` processes of two CPU devices each on `run`, joined by
+  `jax.distributed` through the documented variables (gloo collectives between them)."""
   address = f"127.0.0.1:{_free_port()}"
   procs = []
   for i in range(2):
     env = _env(2, JAX_COORDINATOR_ADDRESS=address, JAX_NUM_PROCESSES="2",
                JAX_PROCESS_ID=str(i))
-    argv = [sys.executable, "-m", "hrljax.train", *tiny_flags(total_steps="240", run=run)]
+    argv = [sys.executable, "-m", "hrljax.train",
+            *tiny_flags(total_steps=str(updates * STEPS_PER_UPDATE), run=run)]
     procs.append(subprocess.Popen(argv, env=env, cwd=ROOT, stdout=subprocess.PIPE,
-                                  stderr=subprocess.PIPE, text=True))
-  ends = [p.communicate(timeout=300) for p in procs]
-  expected = "error: " + devices.MULTI_PROCESS_REFUSAL.format(n=2)
-  for p, (_, err) in zip(procs, ends):
-    assert p.returncode == 2, err[-2000:]
-    assert err.strip().splitlines()[-1] == expected
-  assert not os.path.exists(run)
+                                  stderr=subprocess.STDOUT, text=True))
+  return procs
+
+
+def _ends(procs: list[subprocess.Popen], timeout: float = 600) -> list[str]:
+  """Both processes' output once both have ended (killed after `timeout` s); asserts exit 0."""
+  try:
+    outs = [p.communicate(timeout=timeout)[0] for p in procs]
+  finally:
+    for p in procs:
+      p.kill()
+  assert [p.returncode for p in procs] == [0, 0], outs[0][-3000:] + outs[1][-3000:]
+  return outs
+
+
+def _kill_once_complete(procs: list[subprocess.Popen], ckpts: str, update: int,
+                        timeout: float = 600) -> None:
+  """Kills both processes (SIGKILL) once checkpoint `update` is complete (its digest written)."""
+  digest = os.path.join(ckpts, str(update), checkpoint.DIGEST_FILE)
+  end = time.time() + timeout
+  try:
+    while not os.path.isfile(digest):
+      assert all(p.poll() is None for p in procs), [p.communicate()[0][-3000:] for p in procs]
+      assert time.time() < end, f"no checkpoint {update} in {timeout} s"
+      time.sleep(0.2)
+  finally:
+    for p in procs:
+      p.kill()
+      p.communicate()
+
+
+def _records(run: str, kind: str) -> list[tuple[int, int]]:
+  return sorted((r["update"], r["member"]) for r in metrics.read(run) if r["kind"] == kind)
+
+
+def test_two_processes_train_one_run_killed_resumed_and_read_on_one_device(reference_run,
+                                                                           tmp_path):
+  """Two processes of two devices each train one run over the four (the envs split): killed
+  (both, SIGKILL) once checkpoint 2 is complete, relaunched, they resume and end at update 4;
+  process 0 alone wrote the run directory (each metrics record once, one config); every
+  checkpoint reads on one process of one device, where the run then resumes to update 5. The
+  checkpoints 4 and 5 against the uninterrupted one-device reference's, within the bounds the
+  four local devices meet (`_close`; figures in docs/devices.md)."""
+  run = str(tmp_path / "run")
+  ckpts = os.path.join(run, rundir.CHECKPOINT_DIR)
+  _kill_once_complete(_two_processes(run, 4), ckpts, 2)
+  outs = _ends(_two_processes(run, 4))
+  for out in outs:
+    assert "on cpu x4 (envs split)" in out
+    assert re.search(r"resuming \S+ at update [23]\b", out), out[-3000:]
+  assert checkpoint.updates(ckpts) == [4, 3, 2]
+  assert sorted(os.listdir(run)) == sorted([lock.LOCK_FILE, rundir.CONFIG_FILE, rundir.CHECKPOINT_DIR,
+                                            metrics.METRICS_FILE, "tensorboard",
+                                            plots.CURVE_FILE, rundir.SUMMARY_FILE])
+  assert rundir.load_config(run) == tiny_config(total_steps=4 * STEPS_PER_UPDATE)
+  assert _records(run, "train") == [(u, 0) for u in range(1, 5)]
+  assert _records(run, "eval") == [(u, 0) for u in range(0, 5)]
+  ref = lambda u: checkpoint.leaves(os.path.join(reference_run, rundir.CHECKPOINT_DIR), u)
+  found = {4: _close(checkpoint.leaves(ckpts, 4), ref(4), "update 4 on 2 processes x 2")}
+  loop.train(tiny_config(total_steps=REFERENCE_UPDATES * STEPS_PER_UPDATE), run,
+             log=lambda *_: None)
+  found[5] = _close(checkpoint.leaves(ckpts, 5), ref(5), "update 5 on 1 device")
+  print(f"networks against one device, by update: {found}")
