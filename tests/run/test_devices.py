@@ -255,8 +255,9 @@ def test_two_processes_train_one_run_killed_resumed_and_read_on_one_device(refer
     assert "on cpu x4 (envs split)" in out
     assert re.search(r"resuming \S+ at update [23]\b", out), out[-3000:]
   assert checkpoint.updates(ckpts) == [4, 3, 2]
-  assert sorted(os.listdir(run)) == sorted([lock.LOCK_FILE, rundir.CONFIG_FILE, rundir.CHECKPOINT_DIR,
-                                            metrics.METRICS_FILE, "tensorboard",
+  assert sorted(os.listdir(run)) == sorted([lock.LOCK_FILE, rundir.CONFIG_FILE,
+                                            rundir.CHECKPOINT_DIR, metrics.METRICS_FILE,
+                                            "tensorboard",
                                             plots.CURVE_FILE, rundir.SUMMARY_FILE])
   assert rundir.load_config(run) == tiny_config(total_steps=4 * STEPS_PER_UPDATE)
   assert _records(run, "train") == [(u, 0) for u in range(1, 5)]
