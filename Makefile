@@ -6,6 +6,7 @@
 #   make study NAME=<study> [SEEDS="0 1 2 3 4"] [BUDGET_S=540] [ARENA=short] [JOBS=N] [ARGS=...]
 #   make test        [TEST_JOBS=2]   (make test-fast: the quick tests alone, under 3 min)
 #   make test-warp   (installs warp-lang, the optional extra; MuJoCo Warp against MJX-JAX, ~3 min)
+#   make test-multihost   (two training processes on one run, killed and resumed; ~11 min)
 PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
@@ -15,7 +16,7 @@ opt = $(if $($(1)),--$(2) $($(1)))
 TRAIN_FLAGS = $(call opt,BODY,body) $(call opt,AGENT,agent) $(call opt,STEPS,total-steps) \
               $(call opt,SEED,seed) $(call opt,SEEDS,seeds) $(call opt,RUN,run)
 
-.PHONY: setup train transfer render bench test test-fast test-warp clean-venv
+.PHONY: setup train transfer render bench test test-fast test-warp test-multihost clean-venv
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -48,10 +49,13 @@ TEST_JOBS ?= 2
 PYTEST = MUJOCO_GL=$${MUJOCO_GL:-egl} $(PY) -m pytest -n $(TEST_JOBS) --dist loadfile
 
 test: $(STAMP)
-	$(PYTEST) tests
+	$(PYTEST) -m "not multihost" tests
 
 test-fast: $(STAMP)
 	$(PYTEST) -m "not slow" tests
+
+test-multihost: $(STAMP)
+	$(PYTEST) -m multihost tests
 
 test-warp: $(STAMP)
 	$(PY) -m pip install -q -e '.[dev,warp]'

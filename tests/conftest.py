@@ -48,16 +48,26 @@ SLOW_TESTS = (
     "tests/experiments/test_study.py::test_a_tiny_study_end_to_end",
     "tests/experiments/test_time_to_solve.py::test_both_phases_of_a_tiny_training",
     "tests/run/test_devices.py::test_four_devices_train_as_one_and_their_checkpoints_move_"
-    "between_counts",
-    "tests/run/test_devices.py::test_two_processes_train_one_run_killed_resumed_and_read_on_"
-    "one_device")
+    "between_counts")
 """Single tests of that kind in otherwise quick modules (parametrized ones by their name)."""
+
+MULTIHOST_TESTS = (
+    "tests/run/test_devices.py::test_two_processes_train_one_run_killed_resumed_and_read_on_"
+    "one_device",)
+"""Tests of several processes: each process compiles every jitted function itself (the compile
+cache serves process 0 only), 8-11 min on the 2-core CPU, so `make test` leaves them out and
+`make test-multihost` runs them."""
 
 
 def pytest_collection_modifyitems(config, items):
-  """Marks `slow` the tests above: `make test-fast` (`-m "not slow"`) leaves them out."""
+  """Marks `slow` the tests above (`make test-fast`, `-m "not slow"`, leaves them out) and
+  `multihost` the tests of several processes (`make test`, `-m "not multihost"`, too)."""
   import pytest
   for item in items:
     module, _, name = item.nodeid.partition("::")
-    if module in SLOW_MODULES or f"{module}::{name.split('[')[0]}" in SLOW_TESTS:
+    test = f"{module}::{name.split('[')[0]}"
+    if module in SLOW_MODULES or test in SLOW_TESTS:
       item.add_marker(pytest.mark.slow)
+    if test in MULTIHOST_TESTS:
+      item.add_marker(pytest.mark.slow)
+      item.add_marker(pytest.mark.multihost)
