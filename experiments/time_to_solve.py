@@ -136,10 +136,12 @@ def _population_size(flags: list[str]) -> int:
   return max(next((i for i, x in enumerate(rest) if x.startswith("--")), len(rest)), 1)
 
 
-def measure(root: str, flags: list[str], threshold: float, limit_s: float) -> dict:
-  """Both phases (module docstring) under `root`; the report."""
+def measure(root: str, flags: list[str], threshold: float, limit_s: float,
+            entry: tuple[str, ...] = ("-m", "hrljax.train")) -> dict:
+  """Both phases (module docstring) under `root`, each a `python <entry> <flags> --run DIR`;
+  the report."""
   env = {**os.environ, cache.ENV_VAR: os.path.join(root, "cache")}
-  train = [sys.executable, "-m", "hrljax.train", *flags]
+  train = [sys.executable, *entry, *flags]
   size = _population_size(flags)
   cold_dir, warm_dir = os.path.join(root, "cold"), os.path.join(root, "warm")
   cold = watch([*train, "--run", cold_dir], cold_dir, env, limit_s,

@@ -46,7 +46,6 @@ SLOW_TESTS = (
     "tests/bench/test_cli.py::test_floor_part_end_to_end",
     "tests/bench/test_population_rows.py::test_populations_of_one_and_two_end_to_end",
     "tests/experiments/test_study.py::test_a_tiny_study_end_to_end",
-    "tests/experiments/test_time_to_solve.py::test_both_phases_of_a_tiny_training",
     "tests/run/test_devices.py::test_four_devices_train_as_one_and_their_checkpoints_move_"
     "between_counts")
 """Single tests of that kind in otherwise quick modules (parametrized ones by their name)."""

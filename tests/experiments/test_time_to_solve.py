@@ -1,5 +1,6 @@
 """experiments.time_to_solve: which evaluation solves a run, the watcher that stops a process
-when it does, the command's refusals, and both phases of a tiny training end to end."""
+when it does, the command's refusals, and both phases with a stand-in
+for the training process."""
 
 import json
 import os
@@ -12,7 +13,6 @@ from experiments import time_to_solve
 from hrljax.run import metrics
 from hrljax.run.errors import cli
 
-from tests.experiments.test_study import TINY_FLAGS
 
 
 def _eval(update: int, member: int, success: float) -> dict:
@@ -94,18 +94,44 @@ def test_an_existing_root_is_left_alone(tmp_path, capsys):
   assert os.listdir(tmp_path) == ["kept.txt"]
 
 
-def test_both_phases_of_a_tiny_training(tmp_path, capsys):
-  """Success >= 0 solves at the first evaluation; the warm run starts from the cache that the
-  cold run filled; the report has every timing."""
-  root, out = str(tmp_path / "tts"), str(tmp_path / "report.json")
-  argv = ["--root", root, "--threshold", "0", "--limit-s", "300", "--out", out, "--",
-          "--body", "ball", "--arena", "short", "--total-steps", "400", *TINY_FLAGS]
-  assert cli(time_to_solve.main, argv) == 0
-  report = json.load(open(out))
+FAKE_TRAIN = r"""
+import json, os, signal, sys, time
+from hrljax.run import cache
+signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
+run = sys.argv[sys.argv.index("--run") + 1]
+folder = os.environ[cache.ENV_VAR]
+warm = os.path.exists(os.path.join(folder, "entry"))
+os.makedirs(folder, exist_ok=True)
+open(os.path.join(folder, "entry"), "w").close()
+os.makedirs(run)
+json.dump({"device": "fake", "first_update_seconds": 1.0 if warm else 9.0},
+          open(os.path.join(run, "summary.json"), "w"))
+with open(os.path.join(run, "metrics.jsonl"), "a") as f:
+  for u in range(100):
+    for m in range(2):
+      f.write(json.dumps({"kind": "eval", "update": u, "env_steps": 10 * u, "member": m,
+                          "success": min(u / 4, 1.0)}) + "\n")
+    f.write(json.dumps({"kind": "train", "update": u + 1, "env_steps": 10 * u + 10,
+                        "member": 0}) + "\n")
+    f.flush()
+    time.sleep(0.3)
+"""
+
+
+def test_both_phases_share_one_fresh_cache_and_stop_when_done(tmp_path, capsys):
+  """`measure` with a stand-in for `hrljax.train` (a cache file marks a warm start): the cold
+  run stops at the first evaluation whose members' mean reaches the threshold, the warm one
+  after its first update; each reads its own summary."""
+  script = tmp_path / "fake_train.py"
+  script.write_text(FAKE_TRAIN)
+  root = str(tmp_path / "tts")
+  report = time_to_solve.measure(root, ["--seeds", "3", "4"], 0.5, 60.0, entry=(str(script),))
   cold, warm = report["cold"], report["warm"]
-  assert cold["solved"] == {"update": 0, "env_steps": 0, "success": cold["solved"]["success"]}
-  assert 0 < cold["first_eval_s"] <= cold["solve_s"]
-  assert warm["first_eval_s"] > 0 and warm["first_update_s"] > 0
-  assert os.listdir(os.path.join(root, "cache"))
-  assert any(r["kind"] == "train" for r in metrics.read(os.path.join(root, "warm")))
-  assert "held-out success >= 0% after" in capsys.readouterr().out
+  assert cold["solved"] == {"update": 2, "env_steps": 20, "success": 0.5}
+  assert 0 < cold["first_eval_s"] <= cold["solve_s"] < 30 and cold["first_update_s"] == 9.0
+  assert warm["first_update_s"] == 1.0 and report["device"] == "fake"
+  assert os.listdir(os.path.join(root, "cache")) == ["entry"]
+  assert len(metrics.read(os.path.join(root, "warm"))) < 3 * 10
+  lines = time_to_solve.describe(report)
+  assert lines[0].startswith("fake: held-out success >= 50% after ")
+  assert "(20 env steps, update 2, 50%)" in lines[0]

@@ -75,6 +75,7 @@ BAD_FIELDS = [
     ("ll.discount", 1.5, "ll.discount must be > 0 and <= 1, got 1.5"),
     ("ll.gae_lambda", float("nan"), "ll.gae_lambda must be >= 0 and <= 1, got nan"),
     ("env.timestep", 0.0, "env.timestep must be > 0, got 0.0"),
+    ("env.physics", "cpp", "env.physics must be one of 'jax', 'warp', got 'cpp'"),
     ("env.solver_iterations", 0, "env.solver_iterations must be >= 1, got 0"),
     ("env.minimap_back_fraction", 1.0,
      "env.minimap_back_fraction must be >= 0 and < 1, got 1.0"),
