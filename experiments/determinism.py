@@ -118,8 +118,7 @@ def main(argv: list[str]) -> int:
     if done.returncode:
       raise UserError(f"training {run} failed (exit status {done.returncode})")
   report = {"runs": runs, "flags": flags, **compare(*runs)}
-  with open(os.path.join(runs[0], rundir.SUMMARY_FILE)) as f:
-    report["device"] = json.load(f)["device"]
+  report["device"] = rundir.read_summary(runs[0])["device"]
   out = args.out or os.path.join(args.root, "report.json")
   os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
   configio.write_atomic(out, json.dumps(report, indent=2))

@@ -58,7 +58,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 from experiments.summarize import within_half, write_markdown  # noqa: E402
 from hrljax.run import metrics  # noqa: E402
 from hrljax.run.errors import ArgumentParser, UserError, check_writable_dir, cli  # noqa: E402
-from hrljax.run.rundir import CHECKPOINT_DIR, CONFIG_FILE, SUMMARY_FILE, load_config  # noqa: E402
+from hrljax.run.rundir import CHECKPOINT_DIR, CONFIG_FILE, load_config, read_summary  # noqa: E402
 
 ENTRIES = {"train": "hrljax.train", "transfer": "hrljax.transfer"}
 """The entry point of each kind of arm: its module (run as `python -m`)."""
@@ -264,14 +264,6 @@ def task_of(study: Study, arm: Arm, opts: Options) -> Task:
 def plan(study: Study, opts: Options) -> tuple[Task, ...]:
   """Every arm's task, in dependency order (`ordered`)."""
   return tuple(task_of(study, arm, opts) for arm in ordered(study))
-
-
-def read_summary(run_dir: str) -> dict | None:
-  path = os.path.join(run_dir, SUMMARY_FILE)
-  if not os.path.isfile(path):
-    return None
-  with open(path) as f:
-    return json.load(f)
 
 
 COMPLETE, INCOMPLETE, NOT_STARTED = "complete", "incomplete", "not started"

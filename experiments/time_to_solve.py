@@ -23,6 +23,7 @@ existing ROOT is touched: ROOT must not exist yet.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import signal
@@ -112,55 +113,35 @@ def watch(command: list[str], run_dir: str, env: dict[str, str], limit_s: float,
   return {"first_eval_s": first_eval, "stopped_s": stopped, "records": records, "exit": code}
 
 
-def _first_update_s(run_dir: str) -> float | None:
-  path = os.path.join(run_dir, rundir.SUMMARY_FILE)
-  if not os.path.isfile(path):
-    return None
-  with open(path) as f:
-    return json.load(f).get("first_update_seconds")
-
-
-def _device(run_dir: str) -> str | None:
-  path = os.path.join(run_dir, rundir.SUMMARY_FILE)
-  if not os.path.isfile(path):
-    return None
-  with open(path) as f:
-    return json.load(f).get("device")
-
-
-def _population_size(flags: list[str]) -> int:
-  """The members the flags train: the count after `--seeds` (1 without it)."""
-  if "--seeds" not in flags:
-    return 1
-  rest = flags[flags.index("--seeds") + 1:]
-  return max(next((i for i, x in enumerate(rest) if x.startswith("--")), len(rest)), 1)
-
-
 def measure(root: str, flags: list[str], threshold: float, limit_s: float,
             entry: tuple[str, ...] = ("-m", "hrljax.train")) -> dict:
   """Both phases (module docstring) under `root`, each a `python <entry> <flags> --run DIR`;
   the report."""
   env = {**os.environ, cache.ENV_VAR: os.path.join(root, "cache")}
   train = [sys.executable, *entry, *flags]
-  size = _population_size(flags)
   cold_dir, warm_dir = os.path.join(root, "cold"), os.path.join(root, "warm")
+  # The members each evaluation has: from the run's config, written before any metrics record.
+  size = functools.cache(lambda: rundir.load_config(cold_dir).population_size)
+  solved = lambda rs: solved_at(rs, threshold, size()) if rs else None
   cold = watch([*train, "--run", cold_dir], cold_dir, env, limit_s,
-               lambda rs: solved_at(rs, threshold, size) is not None)
-  solved = solved_at(cold["records"], threshold, size)
+               lambda rs: solved(rs) is not None)
   warm = watch([*train, "--run", warm_dir], warm_dir, env, limit_s,
                lambda rs: any(r["kind"] == "train" for r in rs))
   for name, phase in (("cold", cold), ("warm", warm)):
     if phase["exit"] != 0:
       raise UserError(f"the {name} run {os.path.join(root, name)} failed (exit status "
                       f"{phase['exit']})")
+  found = solved(cold["records"])
+  cold_summary, warm_summary = (rundir.read_summary(d) or {} for d in (cold_dir, warm_dir))
   return {"flags": flags, "threshold": threshold, "limit_s": limit_s,
-          "device": _device(cold_dir),
+          "device": cold_summary.get("device"),
           "cold": {"first_eval_s": cold["first_eval_s"],
-                   "first_update_s": _first_update_s(cold_dir),
-                   "solve_s": cold["stopped_s"] if solved else None, "solved": solved,
-                   "last_eval_success": last_success(cold["records"], size)},
+                   "first_update_s": cold_summary.get("first_update_seconds"),
+                   "solve_s": cold["stopped_s"] if found else None, "solved": found,
+                   "last_eval_success": (last_success(cold["records"], size())
+                                         if cold["records"] else None)},
           "warm": {"first_eval_s": warm["first_eval_s"],
-                   "first_update_s": _first_update_s(warm_dir)}}
+                   "first_update_s": warm_summary.get("first_update_seconds")}}
 
 
 def _seconds(x: float | None) -> str:

@@ -149,12 +149,10 @@ def _finished_summary(run_dir: str, cfg: TrainConfig,
                       saved_update: int | None) -> dict[str, Any] | None:
   """The summary of a run whose newest checkpoint is already at `cfg.num_updates`, else None
   (so that asking again for a finished run leaves its summary, curve and metrics as they are)."""
-  path = os.path.join(run_dir, rundir.SUMMARY_FILE)
-  if saved_update is None or saved_update < cfg.num_updates or not os.path.isfile(path):
+  if saved_update is None or saved_update < cfg.num_updates:
     return None
-  with open(path) as f:
-    summary = json.load(f)
-  return summary if summary.get("complete") else None
+  summary = rundir.read_summary(run_dir)
+  return summary if summary is not None and summary.get("complete") else None
 
 
 def _start_state(cfg: TrainConfig, fns: Compiled, ckpt_dir: str, resume: bool,
@@ -248,7 +246,8 @@ def _check_skips(run_dir: str, ckpt_dir: str, u: int, skips: int) -> None:
 
 def _write_summary(run_dir: str, summary: dict[str, Any]) -> None:
   if devices.is_primary():
-    configio.write_atomic(os.path.join(run_dir, rundir.SUMMARY_FILE), json.dumps(summary, indent=2))
+    configio.write_atomic(os.path.join(run_dir, rundir.SUMMARY_FILE),
+                          json.dumps(summary, indent=2))
 
 
 def train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None = None,

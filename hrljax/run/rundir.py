@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import functools
 import glob
+import json
 import os
 import sys
 import time
@@ -62,6 +63,15 @@ def load_config(run_dir: str) -> TrainConfig:
     return configio.load_valid(TrainConfig, path)
   except ValueError as e:
     raise UserError(str(e)) from e
+
+
+def read_summary(run_dir: str) -> dict | None:
+  """The run's `SUMMARY_FILE` (written when a call of it ends), or None before there is one."""
+  path = os.path.join(run_dir, SUMMARY_FILE)
+  if not os.path.isfile(path):
+    return None
+  with open(path) as f:
+    return json.load(f)
 
 
 def _entries(run_dir: str) -> list[str]:

@@ -96,7 +96,8 @@ def test_an_existing_root_is_left_alone(tmp_path, capsys):
 
 FAKE_TRAIN = r"""
 import json, os, signal, sys, time
-from hrljax.run import cache
+from hrljax.hrl.config import TrainConfig
+from hrljax.run import cache, configio
 signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
 run = sys.argv[sys.argv.index("--run") + 1]
 folder = os.environ[cache.ENV_VAR]
@@ -104,6 +105,7 @@ warm = os.path.exists(os.path.join(folder, "entry"))
 os.makedirs(folder, exist_ok=True)
 open(os.path.join(folder, "entry"), "w").close()
 os.makedirs(run)
+configio.save(TrainConfig(seeds=(3, 4)), os.path.join(run, "config.json"))
 json.dump({"device": "fake", "first_update_seconds": 1.0 if warm else 9.0},
           open(os.path.join(run, "summary.json"), "w"))
 with open(os.path.join(run, "metrics.jsonl"), "a") as f:
@@ -120,12 +122,12 @@ with open(os.path.join(run, "metrics.jsonl"), "a") as f:
 
 def test_both_phases_share_one_fresh_cache_and_stop_when_done(tmp_path, capsys):
   """`measure` with a stand-in for `hrljax.train` (a cache file marks a warm start): the cold
-  run stops at the first evaluation whose members' mean reaches the threshold, the warm one
-  after its first update; each reads its own summary."""
+  run stops at the first evaluation whose members' mean (two, by the run's config) reaches the
+  threshold, the warm one after its first update; each reads its own summary."""
   script = tmp_path / "fake_train.py"
   script.write_text(FAKE_TRAIN)
   root = str(tmp_path / "tts")
-  report = time_to_solve.measure(root, ["--seeds", "3", "4"], 0.5, 60.0, entry=(str(script),))
+  report = time_to_solve.measure(root, [], 0.5, 60.0, entry=(str(script),))
   cold, warm = report["cold"], report["warm"]
   assert cold["solved"] == {"update": 2, "env_steps": 20, "success": 0.5}
   assert 0 < cold["first_eval_s"] <= cold["solve_s"] < 30 and cold["first_update_s"] == 9.0
