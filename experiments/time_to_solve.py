@@ -9,13 +9,13 @@ this process's clock, watching the run's metrics file as it grows:
 1. **cold**: JAX's persistent compilation cache in an empty `ROOT/cache`. The run goes on until
    an evaluation's held-out success (the members' mean at one update) reaches `--threshold`
    (or `--limit-s` passes, or the run ends), then is stopped with SIGTERM (it checkpoints and
-   exits 0). Reported: seconds to the first evaluation record (imports, env build, the
-   evaluation's compile), the first update's seconds (`first_update_seconds` of summary.json:
-   the training step's compile and one update), and the seconds and env steps to the solving
-   evaluation.
-2. **warm**: the same config in a new run directory, the cache now filled by the cold run;
-   stopped after its first update. The same first two timings: what a second run of one config
-   pays to start.
+   exits 0). Reported: seconds to the first evaluation record (imports, env build and every
+   compile: the training functions are compiled side by side before the first evaluation,
+   `hrljax.run.aot`), those compiles' seconds (`compile` of summary.json), the first update's
+   seconds, and the seconds and env steps to the solving evaluation.
+2. **warm**: the same config in a new run directory, the cache (JAX's and the lowered modules
+   of `hrljax.run.aot`) now filled by the cold run; stopped after its first update. The same
+   timings: what a second run of one config pays to start.
 
 The report (`--out`, default `ROOT/report.json`) holds both and the device. Nothing under an
 existing ROOT is touched: ROOT must not exist yet.
@@ -136,12 +136,19 @@ def measure(root: str, flags: list[str], threshold: float, limit_s: float,
   return {"flags": flags, "threshold": threshold, "limit_s": limit_s,
           "device": cold_summary.get("device"),
           "cold": {"first_eval_s": cold["first_eval_s"],
+                   "compile_s": _compile_seconds(cold_summary),
                    "first_update_s": cold_summary.get("first_update_seconds"),
                    "solve_s": cold["stopped_s"] if found else None, "solved": found,
                    "last_eval_success": (last_success(cold["records"], size())
                                          if cold["records"] else None)},
           "warm": {"first_eval_s": warm["first_eval_s"],
+                   "compile_s": _compile_seconds(warm_summary),
                    "first_update_s": warm_summary.get("first_update_seconds")}}
+
+
+def _compile_seconds(summary: dict) -> float | None:
+  """The seconds a run spent making its training functions ready (None: not recorded)."""
+  return (summary.get("compile") or {}).get("seconds")
 
 
 def _seconds(x: float | None) -> str:
@@ -157,10 +164,10 @@ def describe(report: dict) -> list[str]:
            f"{goal} not reached in {report['limit_s']:.0f} s (last evaluation "
            f"{cold['last_eval_success']})")
   return [f"{report['device']}: {reach}",
-          f"cold cache: first evaluation {_seconds(cold['first_eval_s'])}, first update "
-          f"{_seconds(cold['first_update_s'])}",
-          f"warm cache: first evaluation {_seconds(warm['first_eval_s'])}, first update "
-          f"{_seconds(warm['first_update_s'])}"]
+          *(f"{name} cache: first evaluation {_seconds(phase['first_eval_s'])} (compiles "
+            f"{_seconds(phase.get('compile_s'))}), first update "
+            f"{_seconds(phase['first_update_s'])}"
+            for name, phase in (("cold", cold), ("warm", warm)))]
 
 
 def main(argv: list[str]) -> int:

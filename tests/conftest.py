@@ -46,6 +46,9 @@ SLOW_TESTS = (
     "tests/bench/test_cli.py::test_floor_part_end_to_end",
     "tests/bench/test_population_rows.py::test_populations_of_one_and_two_end_to_end",
     "tests/experiments/test_study.py::test_a_tiny_study_end_to_end",
+    "tests/run/test_aot.py::test_the_training_step_from_its_module_computes_what_jax_jit_"
+    "computes",
+    "tests/run/test_aot.py::test_a_second_training_run_reads_every_module_and_trains_the_same",
     "tests/run/test_devices.py::test_four_devices_train_as_one_and_their_checkpoints_move_"
     "between_counts")
 """Single tests of that kind in otherwise quick modules (parametrized ones by their name)."""

@@ -34,7 +34,7 @@ from hrljax.hrl.agent import LevelParams
 from hrljax.hrl.config import TrainConfig
 from hrljax.hrl.population import Population
 from hrljax.hrl.trainer import Trainer, TrainState, make_train
-from hrljax.run import checkpoint, configio, devices, lock, metrics, plots, rundir
+from hrljax.run import aot, cache, checkpoint, configio, devices, lock, metrics, plots, rundir
 from hrljax.run.errors import RunFailed, UserError
 from hrljax.run.source import Source
 
@@ -63,9 +63,12 @@ def _compiled(cfg: TrainConfig, placement: devices.Placement | None = None) -> C
     fns = devices.jit(pop, placement)
     return Compiled(trainer=trainer, population=pop, init=fns.init, restart=fns.restart,
                     update=fns.update, evaluate=fns.evaluate)
-  return Compiled(trainer=trainer, population=pop, init=jax.jit(pop.init),
-                  restart=jax.jit(pop.restart), update=jax.jit(pop.update, donate_argnums=0),
-                  evaluate=jax.jit(pop.evaluate_params))
+  store = cache.modules_dir()
+  return Compiled(trainer=trainer, population=pop,
+                  init=aot.Function(pop.init, "init", cfg, store),
+                  restart=aot.Function(pop.restart, "restart", cfg, store),
+                  update=aot.Function(pop.update, "update", cfg, store, donate=True),
+                  evaluate=aot.Function(pop.evaluate_params, "evaluate", cfg, store))
 
 
 def compiled(cfg: TrainConfig, placement: devices.Placement | None = None) -> Compiled:
@@ -185,7 +188,8 @@ def _start_state(cfg: TrainConfig, fns: Compiled, ckpt_dir: str, resume: bool,
 
 def _summary(run_dir: str, cfg: TrainConfig, updates: int, wall: float, timed: int,
              train_time: float, first_call: float | None,
-             last_eval: list[dict[str, float]]) -> dict[str, Any]:
+             last_eval: list[dict[str, float]],
+             compiled_with: dict[str, Any] | None = None) -> dict[str, Any]:
   """The run's summary: per member and over the population (see `population_summary`)."""
   per_update = cfg.steps_per_update
   members = metrics.member_summaries(metrics.read(run_dir), cfg.member_seeds)
@@ -199,7 +203,7 @@ def _summary(run_dir: str, cfg: TrainConfig, updates: int, wall: float, timed: i
           "device": jax.devices()[0].device_kind, "wall_seconds": wall,
           "train_steps_per_sec": rate,
           "population_steps_per_sec": rate * cfg.population_size if rate else None,
-          "first_update_seconds": first_call,
+          "first_update_seconds": first_call, "compile": compiled_with,
           "final_eval": metrics.mean_of(last_eval), "members": members,
           "aggregate": metrics.aggregate(members)}
 
@@ -316,13 +320,18 @@ class _Report:
     self.window, self.last_eval = _Window(size), [{} for _ in range(size)]
     self.shown = {"ret": float("nan"), "succ": float("nan")}
     self.train_time, self.first_call = 0.0, None
+    self.compile: dict[str, Any] | None = None
+
+  def eval_args(self, state: TrainState, u: int) -> tuple:
+    """The arguments of `fns.evaluate` at update `u`: HL and LL parameters, member keys."""
+    hl = state.hl.params if state.hl is not None else None
+    keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(self.eval_keys, u)
+    return hl, state.ll.params, keys
 
   def evaluate(self, state: TrainState, u: int) -> None:
     """Evaluates every member at update `u`: records, the curve, one line; a new window."""
     cfg, size, per_update = self.cfg, self.cfg.population_size, self.cfg.steps_per_update
-    hl = state.hl.params if state.hl is not None else None
-    keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(self.eval_keys, u)
-    ev = jax.device_get(self.fns.evaluate(hl, state.ll.params, keys))
+    ev = jax.device_get(self.fns.evaluate(*self.eval_args(state, u)))
     scalars = [_eval_scalars(ev, i) for i in range(size)]
     for i, sc in enumerate(scalars):
       self.record.write("eval", u, u * per_update, sc, member=i)
@@ -361,7 +370,7 @@ class _Report:
     """The run's summary at update `u` after `wall` seconds (the first call's compile is timed
     apart from the updates after it)."""
     return _summary(self.run_dir, self.cfg, u, wall, max(u - self.start - 1, 0),
-                    self.train_time, self.first_call, self.last_eval)
+                    self.train_time, self.first_call, self.last_eval, self.compile)
 
   def close(self) -> None:
     self.bar.close()
@@ -394,6 +403,23 @@ def _resume(cfg: TrainConfig, run_dir: str, hl: LevelParams | None, ll: LevelPar
   return fns, state
 
 
+def _prepare(fns: Compiled, state: TrainState, eval_args: tuple, log) -> dict[str, Any]:
+  """The update, restart and evaluation executables made ready side by side, their modules
+  loaded from the store or traced (`aot.prepare`), with one line saying which and how long.
+
+  Returns:
+    {'seconds': the wall time, 'functions': {name: 'loaded' | 'traced'}} for the summary.
+  """
+  t0 = time.time()
+  events = aot.prepare([(fns.update, (state,)), (fns.restart, (state,)),
+                        (fns.evaluate, eval_args)])
+  seconds = time.time() - t0
+  if events:
+    log(f"compiled in {seconds:.1f} s: "
+        + ", ".join(f"{name} {how} ({s:.1f} s)" for name, how, s in events))
+  return {"seconds": seconds, "functions": {name: how for name, how, _ in events}}
+
+
 def _step(fns: Compiled, state: TrainState) -> tuple[TrainState, Any, float]:
   """One jitted update of every member: the new state, its metrics on the host, seconds."""
   t0 = time.time()
@@ -415,6 +441,7 @@ def _train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None, ll: LevelPara
   ckpt_dir = os.path.join(run_dir, rundir.CHECKPOINT_DIR)
   u = int(state.update)
   report, skips = _Report(run_dir, cfg, fns, u), 0
+  report.compile = _prepare(fns, state, report.eval_args(state, u), log)
   try:
     if u == 0:
       report.evaluate(state, 0)

@@ -106,7 +106,8 @@ os.makedirs(folder, exist_ok=True)
 open(os.path.join(folder, "entry"), "w").close()
 os.makedirs(run)
 configio.save(TrainConfig(seeds=(3, 4)), os.path.join(run, "config.json"))
-json.dump({"device": "fake", "first_update_seconds": 1.0 if warm else 9.0},
+json.dump({"device": "fake", "first_update_seconds": 0.5,
+           "compile": {"seconds": 2.0 if warm else 30.0, "functions": {}}},
           open(os.path.join(run, "summary.json"), "w"))
 with open(os.path.join(run, "metrics.jsonl"), "a") as f:
   for u in range(100):
@@ -130,10 +131,13 @@ def test_both_phases_share_one_fresh_cache_and_stop_when_done(tmp_path, capsys):
   report = time_to_solve.measure(root, [], 0.5, 60.0, entry=(str(script),))
   cold, warm = report["cold"], report["warm"]
   assert cold["solved"] == {"update": 2, "env_steps": 20, "success": 0.5}
-  assert 0 < cold["first_eval_s"] <= cold["solve_s"] < 30 and cold["first_update_s"] == 9.0
-  assert warm["first_update_s"] == 1.0 and report["device"] == "fake"
+  assert 0 < cold["first_eval_s"] <= cold["solve_s"] < 30 and cold["compile_s"] == 30.0
+  assert warm["compile_s"] == 2.0 and warm["first_update_s"] == 0.5
+  assert report["device"] == "fake"
   assert os.listdir(os.path.join(root, "cache")) == ["entry"]
   assert len(metrics.read(os.path.join(root, "warm"))) < 3 * 10
   lines = time_to_solve.describe(report)
   assert lines[0].startswith("fake: held-out success >= 50% after ")
   assert "(20 env steps, update 2, 50%)" in lines[0]
+  assert "(compiles 30.0 s), first update 0.5 s" in lines[1] and lines[1].startswith("cold")
+  assert "(compiles 2.0 s)" in lines[2] and lines[2].startswith("warm")
