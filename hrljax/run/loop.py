@@ -316,22 +316,15 @@ class _Report:
                    else metrics.NoLog())
     self.bar = metrics.Progress(cfg.num_updates * per_update, start * per_update,
                                 f"{cfg.agent}-{cfg.body}" + (f" x{size}" if size > 1 else ""))
-    self.eval_keys = member_keys(cfg.member_seeds, EVAL_KEY_OFFSET)
     self.window, self.last_eval = _Window(size), [{} for _ in range(size)]
     self.shown = {"ret": float("nan"), "succ": float("nan")}
     self.train_time, self.first_call = 0.0, None
     self.compile: dict[str, Any] | None = None
 
-  def eval_args(self, state: TrainState, u: int) -> tuple:
-    """The arguments of `fns.evaluate` at update `u`: HL and LL parameters, member keys."""
-    hl = state.hl.params if state.hl is not None else None
-    keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(self.eval_keys, u)
-    return hl, state.ll.params, keys
-
   def evaluate(self, state: TrainState, u: int) -> None:
     """Evaluates every member at update `u`: records, the curve, one line; a new window."""
     cfg, size, per_update = self.cfg, self.cfg.population_size, self.cfg.steps_per_update
-    ev = jax.device_get(self.fns.evaluate(*self.eval_args(state, u)))
+    ev = jax.device_get(self.fns.evaluate(*_eval_args(cfg, state, u)))
     scalars = [_eval_scalars(ev, i) for i in range(size)]
     for i, sc in enumerate(scalars):
       self.record.write("eval", u, u * per_update, sc, member=i)
@@ -403,6 +396,15 @@ def _resume(cfg: TrainConfig, run_dir: str, hl: LevelParams | None, ll: LevelPar
   return fns, state
 
 
+def _eval_args(cfg: TrainConfig, state: TrainState, u: int) -> tuple:
+  """The arguments of `Population.evaluate_params` at update `u`: HL and LL parameters and the
+  members' evaluation keys, `PRNGKey(seed + EVAL_KEY_OFFSET)` folded with `u`."""
+  hl = state.hl.params if state.hl is not None else None
+  keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(
+      member_keys(cfg.member_seeds, EVAL_KEY_OFFSET), u)
+  return hl, state.ll.params, keys
+
+
 def _prepare(fns: Compiled, state: TrainState, eval_args: tuple, log) -> dict[str, Any]:
   """The update, restart and evaluation executables made ready side by side, their modules
   loaded from the store or traced (`aot.prepare`), with one line saying which and how long.
@@ -440,8 +442,9 @@ def _train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None, ll: LevelPara
   fns, state = resumed
   ckpt_dir = os.path.join(run_dir, rundir.CHECKPOINT_DIR)
   u = int(state.update)
+  compiled_with = _prepare(fns, state, _eval_args(cfg, state, u), log)
   report, skips = _Report(run_dir, cfg, fns, u), 0
-  report.compile = _prepare(fns, state, report.eval_args(state, u), log)
+  report.compile = compiled_with
   try:
     if u == 0:
       report.evaluate(state, 0)
