@@ -194,7 +194,11 @@ class Function:
         return ("traced", *self._lowered_in_place(leaves, tree), t0)
       self._store(path, *loaded)
     exported, out_tree = loaded
-    lowered = jax.jit(exported.call, donate_argnums=self._donated(leaves)).trace(*leaves).lower()
+    try:
+      lowered = jax.jit(exported.call,
+                        donate_argnums=self._donated(leaves)).trace(*leaves).lower()
+    except Exception:  # pylint: disable=broad-except
+      return ("traced", *self._lowered_in_place(leaves, tree), t0)  # a module JAX won't call
     return how, lowered, out_tree, t0
 
   def _donated(self, leaves: list[Any]) -> tuple[int, ...]:
