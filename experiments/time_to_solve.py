@@ -165,7 +165,7 @@ def describe(report: dict) -> list[str]:
            f"{cold['last_eval_success']})")
   return [f"{report['device']}: {reach}",
           *(f"{name} cache: first evaluation {_seconds(phase['first_eval_s'])} (compiles "
-            f"{_seconds(phase.get('compile_s'))}), first update "
+            f"{_seconds(phase['compile_s'])}), first update "
             f"{_seconds(phase['first_update_s'])}"
             for name, phase in (("cold", cold), ("warm", warm)))]
 

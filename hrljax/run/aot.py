@@ -78,13 +78,16 @@ def _environment() -> str:
 
 
 def _leaf_signature(x: Any) -> tuple:
+  if isinstance(x, jax.Array):  # read off the array: `jax.typeof` costs 3x more, every call
+    return x.shape, x.dtype, x.weak_type, x.sharding
   aval = jax.typeof(x)
-  return aval.shape, str(aval.dtype), aval.weak_type, repr(getattr(x, "sharding", None))
+  return aval.shape, aval.dtype, aval.weak_type, None
 
 
 def signature(leaves: Sequence[Any], tree: Any) -> tuple:
   """The arguments' tree and, per leaf, shape, dtype, weak type and sharding: what decides
-  whether one executable takes them (hashable; trees compare by their nodes' equality)."""
+  whether one executable takes them (hashable; trees compare by their nodes' equality). Taken
+  at every call: about 0.3 ms with the flatten, for a training state of 254 leaves (2-core CPU)."""
   return tree, tuple(_leaf_signature(x) for x in leaves)
 
 
@@ -182,32 +185,30 @@ class Function:
       pass  # a read-only store, or no `flatbuffers` to serialize with: traced in every run
 
   def _start(self, sig: tuple, leaves: list[Any], tree: Any) -> tuple[str, Any, Any, float]:
-    """The module loaded or traced, lowered for compiling: (how, lowered, out tree, t0)."""
-    t0, how = time.time(), "loaded"
+    """The module loaded or traced (and stored), lowered for compiling: (how, lowered, out
+    tree, t0). What `jax.export` refuses (a host callback, say), or a module JAX will not call,
+    is lowered in place instead."""
+    t0 = time.time()
     path = self.path(sig)
     loaded = self._load(path)
-    if loaded is None:
-      how = "traced"
-      try:
-        loaded = self._export(leaves, tree)
-      except Exception:  # pylint: disable=broad-except
-        return ("traced", *self._lowered_in_place(leaves, tree), t0)
-      self._store(path, *loaded)
-    exported, out_tree = loaded
+    how = "traced" if loaded is None else "loaded"
     try:
+      if loaded is None:
+        loaded = self._export(leaves, tree)
+        self._store(path, *loaded)
+      exported, out_tree = loaded
       lowered = jax.jit(exported.call,
                         donate_argnums=self._donated(leaves)).trace(*leaves).lower()
     except Exception:  # pylint: disable=broad-except
-      return ("traced", *self._lowered_in_place(leaves, tree), t0)  # a module JAX won't call
+      return ("traced", *self._lowered_in_place(leaves, tree), t0)
     return how, lowered, out_tree, t0
 
   def _donated(self, leaves: list[Any]) -> tuple[int, ...]:
     return tuple(range(len(leaves))) if self.donate else ()
 
   def _lowered_in_place(self, leaves: list[Any], tree: Any) -> tuple[Any, Any]:
-    """`fn` lowered by `jax.jit` for flat arguments, for what `jax.export` cannot take (a host
-    callback, say), and its output's tree: not kept, its errors raised as `jax.jit` raises
-    them."""
+    """`fn` lowered by `jax.jit` for flat arguments, and its output's tree: not kept, its
+    errors raised as `jax.jit` raises them."""
     flat, out_tree = self._flat(tree)
     lowered = jax.jit(flat, donate_argnums=self._donated(leaves)).trace(*leaves).lower()
     return lowered, out_tree[0]

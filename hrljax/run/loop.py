@@ -189,7 +189,7 @@ def _start_state(cfg: TrainConfig, fns: Compiled, ckpt_dir: str, resume: bool,
 def _summary(run_dir: str, cfg: TrainConfig, updates: int, wall: float, timed: int,
              train_time: float, first_call: float | None,
              last_eval: list[dict[str, float]],
-             compiled_with: dict[str, Any] | None = None) -> dict[str, Any]:
+             compiled_with: dict[str, Any] | None) -> dict[str, Any]:
   """The run's summary: per member and over the population (see `population_summary`)."""
   per_update = cfg.steps_per_update
   members = metrics.member_summaries(metrics.read(run_dir), cfg.member_seeds)
@@ -309,8 +309,10 @@ class _Report:
     last_eval: each member's latest evaluation scalars ({} before the first).
   """
 
-  def __init__(self, run_dir: str, cfg: TrainConfig, fns: Compiled, start: int):
+  def __init__(self, run_dir: str, cfg: TrainConfig, fns: Compiled, start: int,
+               compiled_with: dict[str, Any]):
     self.run_dir, self.cfg, self.fns, self.start = run_dir, cfg, fns, start
+    self.compiled_with = compiled_with
     size, per_update = cfg.population_size, cfg.steps_per_update
     self.record = (metrics.MetricsLog(run_dir, start, size) if devices.is_primary()
                    else metrics.NoLog())
@@ -319,7 +321,6 @@ class _Report:
     self.window, self.last_eval = _Window(size), [{} for _ in range(size)]
     self.shown = {"ret": float("nan"), "succ": float("nan")}
     self.train_time, self.first_call = 0.0, None
-    self.compile: dict[str, Any] | None = None
 
   def evaluate(self, state: TrainState, u: int) -> None:
     """Evaluates every member at update `u`: records, the curve, one line; a new window."""
@@ -363,7 +364,7 @@ class _Report:
     """The run's summary at update `u` after `wall` seconds (the first call's compile is timed
     apart from the updates after it)."""
     return _summary(self.run_dir, self.cfg, u, wall, max(u - self.start - 1, 0),
-                    self.train_time, self.first_call, self.last_eval, self.compile)
+                    self.train_time, self.first_call, self.last_eval, self.compiled_with)
 
   def close(self) -> None:
     self.bar.close()
@@ -443,8 +444,7 @@ def _train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None, ll: LevelPara
   ckpt_dir = os.path.join(run_dir, rundir.CHECKPOINT_DIR)
   u = int(state.update)
   compiled_with = _prepare(fns, state, _eval_args(cfg, state, u), log)
-  report, skips = _Report(run_dir, cfg, fns, u), 0
-  report.compile = compiled_with
+  report, skips = _Report(run_dir, cfg, fns, u, compiled_with), 0
   try:
     if u == 0:
       report.evaluate(state, 0)
