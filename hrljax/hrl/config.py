@@ -22,6 +22,12 @@ AGENTS: tuple[str, ...] = typing.get_args(Agent)
 GuideMetric = Literal["projection", "cosine", "euclidean"]
 """The guiding reward's quasi-metric (appendix D; `hrljax.hrl.guiding`)."""
 
+GuideForm = Literal["average", "progress"]
+"""How the guiding reward is spread over a block's steps (`hrljax.hrl.guiding.step_reward`):
+'average' is Eq. (1), each step paid the displacement since the block's start over k;
+'progress' pays each step its own progress, so that a block's rewards add up to its
+displacement along the subgoal."""
+
 LLDiscountMode = Literal["constant", "block"]
 """'constant': the LL's discount runs over the whole episode (one ongoing task); 'block':
 gamma = 0 at each subgoal boundary (every subgoal an independent task)."""
@@ -149,6 +155,7 @@ class TrainConfig:
     k: LL steps per HL decision.
     blocks_per_rollout: HL decisions per env per update; the rollout is k times as many steps.
     guide_metric: the guiding reward's quasi-metric (appendix D).
+    guide_form: how the guiding reward is spread over a block's steps (`GuideForm`).
     ll_discount_mode: 'constant' (one ongoing task) or 'block' (gamma = 0 at each subgoal
       boundary: every subgoal an independent task).
     ll_boundary_discount: in 'block' mode, the factor on the LL's gamma across a subgoal
@@ -180,6 +187,7 @@ class TrainConfig:
   k: int = 10
   blocks_per_rollout: int = 4
   guide_metric: GuideMetric = "projection"
+  guide_form: GuideForm = "average"
   ll_discount_mode: LLDiscountMode = "constant"
   ll_boundary_discount: float = 0.0
   ll_fall_reward: float = 0.0

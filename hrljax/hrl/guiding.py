@@ -68,6 +68,43 @@ def guiding_reward(pos_next: jax.Array, block_start: jax.Array, subgoal: jax.Arr
   return -dist(pos_next - block_start, direction(subgoal), metric) / k
 
 
+def progress_reward(pos_prev: jax.Array, pos_next: jax.Array, block_start: jax.Array,
+                    subgoal: jax.Array, metric: str) -> jax.Array:
+  """The 'progress' form of the guiding reward: how much one LL step shortened the distance.
+
+  r^L = dist(o_{t+i} - o_t, g_t) - dist(o_{t+i+1} - o_t, g_t). Over a block the rewards
+  telescope to dist(0, g_t) - dist(o_{t+k} - o_t, g_t) (for 'projection': the block's
+  displacement along g_t), and each step's reward depends only on that step's movement and
+  where the block started. Eq. (1)'s 'average' form (`guiding_reward`) instead pays every step
+  the whole displacement since the block's start, so an LL that does not see where its block
+  started (ours does not) is rewarded for what earlier steps did.
+
+  Args:
+    pos_prev: (2,) walker position before the step, metres.
+    pos_next: (2,) walker position after the step, metres.
+    block_start: (2,) walker position when the block's subgoal was set.
+    subgoal: () int32 subgoal index.
+    metric: the quasi-metric (see `dist`).
+
+  Returns:
+    () the reward.
+  """
+  goal = direction(subgoal)
+  return (dist(pos_prev - block_start, goal, metric)
+          - dist(pos_next - block_start, goal, metric))
+
+
+def step_reward(form: str, pos_prev: jax.Array, pos_next: jax.Array, block_start: jax.Array,
+                subgoal: jax.Array, k: int, metric: str) -> jax.Array:
+  """The guiding reward of one LL step in `form` ('average': Eq. (1), `guiding_reward`;
+  'progress': `progress_reward`); shapes as there."""
+  if form == "average":
+    return guiding_reward(pos_next, block_start, subgoal, k, metric)
+  if form == "progress":
+    return progress_reward(pos_prev, pos_next, block_start, subgoal, metric)
+  raise ValueError(f"unknown guide form {form!r}; valid: average, progress")
+
+
 def subgoal_features(subgoal: jax.Array, heading: jax.Array) -> jax.Array:
   """What the LL sees of its subgoal: (SUBGOAL_FEATURES,).
 

@@ -11,6 +11,7 @@ each env acts is `hrljax.hrl.acting.Actor`'s single-env functions, `vmap`ped her
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -20,7 +21,7 @@ from hrljax.envs.corridor import CorridorEnv, State
 from hrljax.hrl import guiding, networks
 from hrljax.hrl.acting import Actor, Decision
 from hrljax.hrl.agent import LevelParams
-from hrljax.hrl.config import GuideMetric
+from hrljax.hrl.config import GuideForm, GuideMetric
 
 
 @struct.dataclass
@@ -103,11 +104,13 @@ class Rollout:
     env: the env (its layout pool: training or held-out).
     actor: how one env acts; its `k` is the inner scan's length.
     guide_metric: the guiding reward's quasi-metric.
+    guide_form: how the guiding reward is spread over a block's steps.
   """
 
   env: CorridorEnv
   actor: Actor
   guide_metric: GuideMetric
+  guide_form: GuideForm = "average"
 
   def decide(self, hl: LevelParams | None, env: State, key: jax.Array,
              deterministic: bool = False) -> Decision:
@@ -134,8 +137,10 @@ class Rollout:
     with jax.named_scope("env_step"):
       stepped = jax.vmap(self.env.where)(active, jax.vmap(self.env.advance)(env, act.action),
                                          env)
-    guide = jax.vmap(guiding.guiding_reward, in_axes=(0, 0, 0, None, None))(
-        stepped.obs.pos, decision.start_pos, decision.subgoal, self.actor.k, self.guide_metric)
+    reward = functools.partial(guiding.step_reward, self.guide_form, k=self.actor.k,
+                               metric=self.guide_metric)
+    guide = jax.vmap(reward)(env.obs.pos, stepped.obs.pos, decision.start_pos,
+                             decision.subgoal)
     info = stepped.info
     step = LLStep(inp=act.inp, raw_action=act.raw_action, logp=act.logp, value=act.value,
                   task_reward=jnp.where(active, stepped.reward, 0.0),

@@ -85,7 +85,8 @@ class EvalMetrics:
     x_reached: (E,) the furthest x the walker reached, metres.
     subgoal_counts: (E, 8) how many of the episode's blocks asked for each subgoal direction
       (flat agents: all zeros).
-    guide_per_block: (E,) the mean guiding reward summed over a block (Eq. (1) per block).
+    guide_per_block: (E,) the mean guiding reward summed over a block (in the run's guide
+      form: Eq. (1) for 'average', the displacement along the subgoal for 'progress').
   """
 
   episode_return: jax.Array
@@ -331,5 +332,6 @@ def make_train(cfg: TrainConfig) -> Trainer:
   env, eval_env = (CorridorEnv(cfg.env, walker, pool, batch[pool] * cfg.population_size)
                    for pool in ("train", "eval"))
   actor = make_actor(cfg, env.action_size)
-  return Trainer(cfg=cfg, actor=actor, rollout=Rollout(env, actor, cfg.guide_metric),
-                 eval_rollout=Rollout(eval_env, actor, cfg.guide_metric))
+  return Trainer(cfg=cfg, actor=actor,
+                 rollout=Rollout(env, actor, cfg.guide_metric, cfg.guide_form),
+                 eval_rollout=Rollout(eval_env, actor, cfg.guide_metric, cfg.guide_form))

@@ -108,6 +108,53 @@ def test_block_sum_matches_eq1_on_a_random_trajectory():
       np.testing.assert_allclose(sum(dense), -d.sum() / k, rtol=1e-5, atol=1e-6)
 
 
+@pytest.mark.parametrize("metric, subgoal, expected", [
+    # start (1, -2), before the step (2, -1), after it (4, 2): from (1, 1) to (3, 4) since the
+    # block's start.
+    ("projection", 0, 3.0 - 1.0),
+    ("projection", 2, 4.0 - 1.0),
+    ("projection", 5, (-7.0 + 2.0) / R2),
+    ("cosine", 0, 0.6 - 1 / R2),
+    ("euclidean", 0, 1.0 - np.sqrt(20.0)),
+])
+def test_progress_reward_hand_values(metric, subgoal, expected):
+  fn = jax.jit(guiding.progress_reward, static_argnums=(4,))
+  r = fn(jnp.array([2.0, -1.0]), jnp.array([4.0, 2.0]), jnp.array([1.0, -2.0]),
+         jnp.int32(subgoal), metric)
+  np.testing.assert_allclose(r, expected, rtol=1e-5)
+
+
+@pytest.mark.parametrize("metric", ["projection", "cosine", "euclidean"])
+def test_progress_rewards_of_a_block_telescope(metric):
+  """A block's 'progress' rewards add up to dist(0, g) - dist(o_{t+k} - o_t, g), whatever the
+  path: for 'projection', the displacement along g; unlike the 'average' form, a step that
+  does not move earns nothing."""
+  rng = np.random.default_rng(2)
+  k = 6
+  pos = np.cumsum(rng.normal(size=(k + 1, 2)), axis=0).astype(np.float32)
+  pos[3] = pos[2]  # the third step stands still
+  for j in range(N_SUBGOALS):
+    r = [float(guiding.step_reward("progress", jnp.asarray(pos[i]), jnp.asarray(pos[i + 1]),
+                                   jnp.asarray(pos[0]), jnp.int32(j), k, metric))
+         for i in range(k)]
+    g = jnp.asarray(guiding.SUBGOAL_DIRECTIONS[j], jnp.float32)
+    total = float(guiding.dist(jnp.zeros(2), g, metric)
+                  - guiding.dist(jnp.asarray(pos[k] - pos[0]), g, metric))
+    np.testing.assert_allclose(sum(r), total, rtol=1e-5, atol=1e-5)
+    assert r[2] == 0.0
+    if metric == "projection":
+      np.testing.assert_allclose(sum(r), (pos[k] - pos[0]) @ guiding.SUBGOAL_DIRECTIONS[j],
+                                 rtol=1e-5, atol=1e-5)
+
+
+def test_step_reward_average_form_is_eq1_and_bad_forms_are_refused():
+  args = jnp.array([2.0, -1.0]), jnp.array([4.0, 2.0]), jnp.array([1.0, -2.0]), jnp.int32(0)
+  np.testing.assert_allclose(guiding.step_reward("average", *args, 5, "projection"), 3.0 / 5,
+                             rtol=1e-6)
+  with pytest.raises(ValueError, match="unknown guide form 'sum'; valid: average, progress"):
+    guiding.step_reward("sum", *args, 5, "projection")
+
+
 def test_subgoal_features_hand_values():
   f = guiding.subgoal_features(jnp.int32(2), jnp.float32(np.pi / 2))
   assert f.shape == (guiding.SUBGOAL_FEATURES,)

@@ -2,6 +2,8 @@
 steps after a mid-block episode end, restarts at block boundaries, and the guiding reward
 recomputed from the recorded positions."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -120,3 +122,26 @@ def test_staggered_first_episodes_are_left_out_of_episode_statistics(state0):
   info = jax.device_get(state0.carry.env.info)
   assert len(np.unique(info.step)) > len(info.step) // 2
   assert np.all(np.isnan(info.episode_return))
+
+
+def test_progress_form_pays_each_step_its_own_movement(hl_frozen, state0):
+  """With guide_form 'progress' the rollout pays each valid step its displacement along the
+  subgoal (projection): the block's first step from the decision's start, each later step from
+  the position the step before it ended at; numpy from the recorded positions."""
+  trainer = hl_frozen.trainer
+  progress = dataclasses.replace(trainer.rollout, guide_form="progress")
+  run = jax.jit(lambda s, c: progress.run(s.hl.params, s.ll.params, c,
+                                          trainer.cfg.blocks_per_rollout))
+  _, blocks = jax.device_get(run(state0, state0.carry))
+  s, d = blocks.ll, blocks.decision
+  before = np.concatenate([np.asarray(d.start_pos)[:, None], np.asarray(s.pos)[:, :-1]], axis=1)
+  angle = np.radians(45.0 * np.asarray(d.subgoal))
+  unit = np.stack([np.cos(angle), np.sin(angle)], axis=-1)[:, None]
+  expected = np.sum((np.asarray(s.pos, np.float64) - before) * unit, axis=-1)
+  np.testing.assert_allclose(np.where(s.valid, s.guide_reward, 0.0),
+                             np.where(s.valid, expected, 0.0), rtol=1e-4, atol=1e-6)
+  whole = np.all(s.valid, axis=1)  # (n_blocks, B): blocks without a held step
+  along = np.sum((np.asarray(s.pos)[:, -1] - np.asarray(d.start_pos)) * unit[:, 0], axis=-1)
+  np.testing.assert_allclose(np.sum(s.guide_reward, axis=1)[whole], along[whole], rtol=1e-4,
+                             atol=1e-5)
+  assert np.count_nonzero(whole) > 0
