@@ -72,7 +72,11 @@ class PPOConfig:
     discount: gamma; for the HL it is applied once per subgoal block of k steps.
     gae_lambda: GAE's lambda.
     clip_eps: the surrogate's ratio clip.
-    entropy_cost: weight of the entropy bonus.
+    entropy_cost: weight of the entropy bonus (at the level's first update when
+      `entropy_cost_final` is set).
+    entropy_cost_final: None keeps `entropy_cost` throughout; a value makes the weight fall
+      (or rise) linearly from `entropy_cost` at the level's first trained update to this at
+      the run's last (`hrljax.hrl.ppo.entropy_cost`): explore early, commit late.
     value_cost: weight of the value loss.
     num_minibatches: minibatches per epoch over the rollout's samples.
     update_epochs: passes over the rollout per update.
@@ -86,6 +90,7 @@ class PPOConfig:
   gae_lambda: float = 0.95
   clip_eps: float = 0.2
   entropy_cost: float = 1e-3
+  entropy_cost_final: float | None = None
   value_cost: float = 0.5
   num_minibatches: int = 8
   update_epochs: int = 4
@@ -102,6 +107,8 @@ class PPOConfig:
     check_range(prefix + "gae_lambda", self.gae_lambda, 0.0, 1.0)
     for name in ("entropy_cost", "value_cost"):
       check_range(prefix + name, getattr(self, name), 0.0)
+    if self.entropy_cost_final is not None:
+      check_range(prefix + "entropy_cost_final", self.entropy_cost_final, 0.0)
     for name in ("num_minibatches", "update_epochs"):
       check_range(prefix + name, getattr(self, name), 1)
 

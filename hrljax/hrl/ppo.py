@@ -58,18 +58,33 @@ def make_optimizer(cfg: PPOConfig) -> optax.GradientTransformation:
   return optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(cfg.learning_rate))
 
 
+def entropy_cost(cfg: PPOConfig, update: jax.Array, first: int, last: int) -> jax.Array:
+  """The entropy bonus's weight at update number `update` (): `cfg.entropy_cost`, or with
+  `cfg.entropy_cost_final` set, optax's linear schedule from it at update `first` (the level's
+  first trained update) to `entropy_cost_final` at update `last` (the run's last), held
+  outside that span."""
+  if cfg.entropy_cost_final is None:
+    return jnp.asarray(cfg.entropy_cost, jnp.float32)
+  schedule = optax.linear_schedule(cfg.entropy_cost, cfg.entropy_cost_final,
+                                   transition_steps=max(1, last - first),
+                                   transition_begin=first)
+  return schedule(update)
+
+
 def _loss(nets: Nets, normalizer: Any, mb: Samples, key: jax.Array, evaluate: Evaluate,
-          cfg: PPOConfig) -> tuple[jax.Array, losses.PPOTerms]:
+          cfg: PPOConfig, entropy_weight: jax.Array) -> tuple[jax.Array, losses.PPOTerms]:
   logp, entropy, value = evaluate(nets, normalizer, mb.inp, mb.action, key)
   terms = losses.ppo_loss(logp, mb.logp, mb.adv, value, mb.target, entropy, mb.weight,
-                          cfg.clip_eps, cfg.value_cost, cfg.entropy_cost, cfg.normalize_advantage)
+                          cfg.clip_eps, cfg.value_cost, entropy_weight, cfg.normalize_advantage)
   return terms.total, terms
 
 
 def update(level: LevelState, samples: Samples, key: jax.Array, evaluate: Evaluate,
-           optimizer: optax.GradientTransformation,
-           cfg: PPOConfig) -> tuple[LevelState, losses.PPOTerms]:
+           optimizer: optax.GradientTransformation, cfg: PPOConfig,
+           entropy_weight: jax.Array | None = None) -> tuple[LevelState, losses.PPOTerms]:
   """`cfg.update_epochs` passes of `cfg.num_minibatches` minibatches over `samples`.
+
+  `entropy_weight` () replaces `cfg.entropy_cost` when given (a schedule's value, `entropy_cost`).
 
   Returns:
     The updated level and the loss terms averaged over all minibatches.
@@ -77,11 +92,14 @@ def update(level: LevelState, samples: Samples, key: jax.Array, evaluate: Evalua
   n = samples.weight.shape[0]
   m = cfg.num_minibatches
   normalizer = level.params.normalizer
+  if entropy_weight is None:
+    entropy_weight = jnp.asarray(cfg.entropy_cost, jnp.float32)
 
   def minibatch(carry, xs):
     nets, opt_state = carry
     mb, key = xs
-    grads, terms = jax.grad(_loss, has_aux=True)(nets, normalizer, mb, key, evaluate, cfg)
+    grads, terms = jax.grad(_loss, has_aux=True)(nets, normalizer, mb, key, evaluate, cfg,
+                                                 entropy_weight)
     updates, opt_state = optimizer.update(grads, opt_state, nets)
     return (optax.apply_updates(nets, updates), opt_state), terms
 

@@ -197,11 +197,11 @@ class Trainer:
     ll_state, ll_terms, skipped = state.ll, _zero_terms(), jnp.zeros(())
     if not cfg.freeze_ll:
       with jax.named_scope("ll_ppo"):
-        ll_state, ll_terms = self._update_ll(state.ll, blocks, carry, key_ll)
+        ll_state, ll_terms = self._update_ll(state.ll, blocks, carry, key_ll, state.update)
         ll_state, skipped = _unless_nonfinite(state.ll, ll_state, ll_terms)
     hl_state, hl_terms = state.hl, _zero_terms()
     if state.hl is not None and not cfg.freeze_hl:
-      train_hl = lambda: self._update_hl(state.hl, blocks, carry, key_hl)
+      train_hl = lambda: self._update_hl(state.hl, blocks, carry, key_hl, state.update)
       with jax.named_scope("hl_ppo"):
         if cfg.hl_warmup_updates:
           hl_state, hl_terms = jax.lax.cond(state.update < cfg.hl_warmup_updates,
@@ -213,8 +213,8 @@ class Trainer:
     new = TrainState(hl=hl_state, ll=ll_state, carry=carry, rng=rng, update=state.update + 1)
     return new, self._metrics(blocks, ll_terms, hl_terms, skipped)
 
-  def _update_ll(self, level: ppo.LevelState, blocks: Block, carry: Carry,
-                 key: jax.Array) -> tuple[ppo.LevelState, PPOTerms]:
+  def _update_ll(self, level: ppo.LevelState, blocks: Block, carry: Carry, key: jax.Array,
+                 update: jax.Array) -> tuple[ppo.LevelState, PPOTerms]:
     cfg = self.cfg
     boot = self.rollout.ll_values(level.params, carry.env, carry.decision.subgoal)
     adv, target = targets.ll_targets(blocks, boot, cfg.ll, cfg.agent_spec.ll_reward,
@@ -225,10 +225,12 @@ class Trainer:
                           logp=s.logp.reshape(-1), adv=adv.reshape(-1), target=target.reshape(-1),
                           weight=s.valid.reshape(-1).astype(jnp.float32))
     level = self._with_normalizer(level, samples)
-    return ppo.update(level, samples, key, self.actor.low.evaluate, ppo.make_optimizer(cfg.ll), cfg.ll)
+    entropy = ppo.entropy_cost(cfg.ll, update, 0, cfg.num_updates - 1)
+    return ppo.update(level, samples, key, self.actor.low.evaluate, ppo.make_optimizer(cfg.ll),
+                      cfg.ll, entropy)
 
-  def _update_hl(self, level: ppo.LevelState, blocks: Block, carry: Carry,
-                 key: jax.Array) -> tuple[ppo.LevelState, PPOTerms]:
+  def _update_hl(self, level: ppo.LevelState, blocks: Block, carry: Carry, key: jax.Array,
+                 update: jax.Array) -> tuple[ppo.LevelState, PPOTerms]:
     cfg = self.cfg
     adv, target = targets.hl_targets(blocks, carry.decision.value, cfg.hl)
     d = blocks.decision
@@ -236,7 +238,9 @@ class Trainer:
                           logp=d.logp.reshape(-1), adv=adv.reshape(-1), target=target.reshape(-1),
                           weight=jnp.ones_like(d.logp).reshape(-1))
     level = self._with_normalizer(level, samples)
-    return ppo.update(level, samples, key, self.actor.high.evaluate, ppo.make_optimizer(cfg.hl), cfg.hl)
+    entropy = ppo.entropy_cost(cfg.hl, update, cfg.hl_warmup_updates, cfg.num_updates - 1)
+    return ppo.update(level, samples, key, self.actor.high.evaluate, ppo.make_optimizer(cfg.hl),
+                      cfg.hl, entropy)
 
   @staticmethod
   def _with_normalizer(level: ppo.LevelState, samples: ppo.Samples) -> ppo.LevelState:
