@@ -138,11 +138,14 @@ walking at 0.5 m/s along its subgoal."""
 
 def transfer_ant_ll() -> Study:
   """Why the ant's LL under the ball's frozen HL stalls (issue: transfer that works): the LL's
-  discount and a cost of falling, each arm a fresh ant LL under a frozen ball HL."""
+  reward form, its discount and a cost of falling, each arm a fresh ant LL under a frozen ball
+  HL."""
   frozen = ("--hl", "frozen", "--ll", "fresh")
   arms = (_train("source", "ball", BALL), _train("source-block", "ball", BALL, *BLOCK),
           _train("scratch", "ant", ANT_DESTINATION),
           _transfer("frozen", "source", "ball", "ant", ANT_DESTINATION, *frozen),
+          _transfer("frozen-progress", "source", "ball", "ant", ANT_DESTINATION, *frozen,
+                    "--guide-form", "progress"),
           _transfer("frozen-block", "source-block", "ball", "ant", ANT_DESTINATION, *frozen,
                     *BLOCK),
           _transfer("frozen-block-fall", "source-block", "ball", "ant", ANT_DESTINATION,
@@ -151,13 +154,40 @@ def transfer_ant_ll() -> Study:
                     *frozen, *BLOCK, "--ll-boundary-discount", "0.5", "--ll-fall-reward",
                     FALL_REWARD))
   return Study("transfer-ant-ll",
-               "Ball -> ant with a frozen HL: the default mode; a block-mode source and LL "
+               "Ball -> ant with a frozen HL: the default mode; the same with the ant LL's "
+               "guiding reward paid per step's progress; a block-mode source and LL "
                "(the measured lunge-and-fall); the same with falling costing the LL; and a "
                "soft boundary (gamma^L x 0.5 across subgoals) with that cost; each against "
                "the ant from scratch.", arms,
                tuple(Comparison(a.name, "scratch") for a in arms[3:]), EVAL_10)
 
 
+PROGRESS = ("--guide-form", "progress")
+"""The guiding reward paid per step for that step's own progress along the subgoal."""
+EXPLORE = ("--hl.entropy-cost", "0.05", "--hl.entropy-cost-final", "0.001")
+"""The HL's entropy bonus falling from 0.05 after its warm-up to 0.001 at the run's end."""
+HL_SOURCES = (("source", ()), ("source-progress", PROGRESS), ("source-explore", EXPLORE),
+              ("source-block-explore", (*PROGRESS, *BLOCK, *EXPLORE)))
+"""The ball sources of `hl-navigation`: today's default, then one change or three."""
+
+
+def hl_navigation() -> Study:
+  """Which ball source learns fast and hands a new LL an HL that navigates (issue: transfer that
+  works): each source's own learning, and its HL frozen over a fresh damaged-ball LL."""
+  sources = tuple(_train(name, "ball", BALL, *flags) for name, flags in HL_SOURCES)
+  moved = tuple(_transfer(f"frozen-{name}", name, "ball", "damaged-ball", DAMAGED_BALL,
+                          "--hl", "frozen", "--ll", "fresh") for name, _ in HL_SOURCES)
+  scratch = _train("scratch", "damaged-ball", DAMAGED_BALL)
+  return Study("hl-navigation",
+               "Ball sources with the guiding reward paid per step's progress, with a falling "
+               "HL entropy bonus, and both with block-mode LL discounting, against today's "
+               "default; each source's HL frozen over a fresh damaged-ball LL against the "
+               "damaged ball from scratch.", (*sources, scratch, *moved),
+               (*(Comparison(a.name, "source") for a in sources[1:]),
+                *(Comparison(m.name, "scratch") for m in moved)), EVAL_10)
+
+
 STUDIES = {s.name: s for s in (fig4_damaged_ball(), fig4_damaged_ant(), fig4_ball_to_ant(),
-                               fig3(), fig5_k(), fig7_metric(), transfer_ant_ll())}
+                               fig3(), fig5_k(), fig7_metric(), transfer_ant_ll(),
+                               hl_navigation())}
 """Every study by name."""

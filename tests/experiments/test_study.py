@@ -90,6 +90,19 @@ def test_every_study_resolves_through_the_real_parsers(tmp_path, monkeypatch, ar
       "k1": (1, 40), "k5": (5, 40), "k10": (10, 40), "k20": (20, 40), "k50": (50, 50)}
   assert [c.guide_metric for c in configs["fig7-metric"].values()] == [
       "projection", "cosine", "euclidean"]
+  nav = configs["hl-navigation"]
+  form = {a: (c.guide_form, c.ll_discount_mode, c.hl.entropy_cost, c.hl.entropy_cost_final)
+          for a, c in nav.items()}
+  assert form["source"] == form["scratch"] == ("average", "constant", 0.01, None)
+  assert form["source-progress"] == ("progress", "constant", 0.01, None)
+  assert form["source-explore"] == ("average", "constant", 0.05, 0.001)
+  assert form["source-block-explore"] == ("progress", "block", 0.05, 0.001)
+  for name in ("source", "source-progress", "source-explore", "source-block-explore"):
+    moved = nav[f"frozen-{name}"]  # the fresh LL keeps its source's reward form and discount
+    assert (moved.body, moved.freeze_hl) == ("damaged-ball", True)
+    assert (moved.guide_form, moved.ll_discount_mode) == form[name][:2]
+  assert configs["transfer-ant-ll"]["frozen-progress"].guide_form == "progress"
+  assert configs["transfer-ant-ll"]["frozen"].guide_form == "average"
 
 
 def test_tiny_flags_make_the_tiny_config(tmp_path):
