@@ -166,9 +166,12 @@ PROGRESS = ("--guide-form", "progress")
 """The guiding reward paid per step for that step's own progress along the subgoal."""
 EXPLORE = ("--hl.entropy-cost", "0.05", "--hl.entropy-cost-final", "0.001")
 """The HL's entropy bonus falling from 0.05 after its warm-up to 0.001 at the run's end."""
+LONG_BLOCKS = ("--k", "20", "--blocks-per-rollout", "2")
+"""Subgoals of 1 s (20 LL steps) instead of 0.5 s, the rollout kept at 40 steps per env."""
 HL_SOURCES = (("source", ()), ("source-progress", PROGRESS), ("source-explore", EXPLORE),
-              ("source-block-explore", (*PROGRESS, *BLOCK, *EXPLORE)))
-"""The ball sources of `hl-navigation`: today's default, then one change or three."""
+              ("source-block-explore", (*PROGRESS, *BLOCK, *EXPLORE)),
+              ("source-block-k20-explore", (*PROGRESS, *BLOCK, *EXPLORE, *LONG_BLOCKS)))
+"""The ball sources of `hl-navigation`: today's default, then one change, three, or four."""
 
 
 def hl_navigation() -> Study:
@@ -180,9 +183,9 @@ def hl_navigation() -> Study:
   scratch = _train("scratch", "damaged-ball", DAMAGED_BALL)
   return Study("hl-navigation",
                "Ball sources with the guiding reward paid per step's progress, with a falling "
-               "HL entropy bonus, and both with block-mode LL discounting, against today's "
-               "default; each source's HL frozen over a fresh damaged-ball LL against the "
-               "damaged ball from scratch.", (*sources, scratch, *moved),
+               "HL entropy bonus, and both with block-mode LL discounting (0.5 s or 1 s "
+               "subgoals), against today's default; each source's HL frozen over a fresh "
+               "damaged-ball LL against the damaged ball from scratch.", (*sources, scratch, *moved),
                (*(Comparison(a.name, "source") for a in sources[1:]),
                 *(Comparison(m.name, "scratch") for m in moved)), EVAL_10)
 

@@ -97,7 +97,11 @@ def test_every_study_resolves_through_the_real_parsers(tmp_path, monkeypatch, ar
   assert form["source-progress"] == ("progress", "constant", 0.01, None)
   assert form["source-explore"] == ("average", "constant", 0.05, 0.001)
   assert form["source-block-explore"] == ("progress", "block", 0.05, 0.001)
-  for name in ("source", "source-progress", "source-explore", "source-block-explore"):
+  assert form["source-block-k20-explore"] == form["source-block-explore"]
+  assert (nav["source-block-k20-explore"].k, nav["source-block-k20-explore"].unroll_length,
+          nav["frozen-source-block-k20-explore"].k) == (20, 40, 20)
+  for name in ("source", "source-progress", "source-explore", "source-block-explore",
+               "source-block-k20-explore"):
     moved = nav[f"frozen-{name}"]  # the fresh LL keeps its source's reward form and discount
     assert (moved.body, moved.freeze_hl) == ("damaged-ball", True)
     assert (moved.guide_form, moved.ll_discount_mode) == form[name][:2]
