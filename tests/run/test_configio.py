@@ -60,6 +60,9 @@ BAD_FIELDS = [
     ("agent", "ppo", "unknown agent 'ppo'; valid agents: hrl, flat, flat-minimap, hrl-noguide"),
     ("guide_metric", "cosin", "guide_metric must be one of 'projection', 'cosine', 'euclidean', "
      "got 'cosin'"),
+    ("guide_form", "sum", "guide_form must be one of 'average', 'progress', got 'sum'"),
+    ("hl.entropy_cost_final", -0.5, "hl.entropy_cost_final must be >= 0, got -0.5"),
+    ("ll.entropy_cost_final", "low", "ll.entropy_cost_final must be a number, got 'low'"),
     ("ll_discount_mode", "blok",
      "ll_discount_mode must be one of 'constant', 'block', got 'blok'"),
     ("ll_boundary_discount", 1.5, "ll_boundary_discount must be >= 0 and <= 1, got 1.5"),
