@@ -131,6 +131,11 @@ def fig7_metric() -> Study:
 BLOCK = ("--ll-discount-mode", "block")
 """The LL's discount cut at every subgoal boundary: sources whose HL uses 5-7 directions."""
 
+PROGRESS = ("--guide-form", "progress")
+"""The guiding reward paid per step for that step's own progress along the subgoal."""
+FROZEN_FRESH = ("--hl", "frozen", "--ll", "fresh")
+"""A transfer's modes: the source's HL frozen, a fresh LL."""
+
 FALL_REWARD = "-1.0"
 """The LL's reward on falling in `transfer-ant-ll`: about eight blocks' guiding reward of an ant
 walking at 0.5 m/s along its subgoal."""
@@ -140,18 +145,17 @@ def transfer_ant_ll() -> Study:
   """Why the ant's LL under the ball's frozen HL stalls (issue: transfer that works): the LL's
   reward form, its discount and a cost of falling, each arm a fresh ant LL under a frozen ball
   HL."""
-  frozen = ("--hl", "frozen", "--ll", "fresh")
   arms = (_train("source", "ball", BALL), _train("source-block", "ball", BALL, *BLOCK),
           _train("scratch", "ant", ANT_DESTINATION),
-          _transfer("frozen", "source", "ball", "ant", ANT_DESTINATION, *frozen),
-          _transfer("frozen-progress", "source", "ball", "ant", ANT_DESTINATION, *frozen,
-                    "--guide-form", "progress"),
-          _transfer("frozen-block", "source-block", "ball", "ant", ANT_DESTINATION, *frozen,
+          _transfer("frozen", "source", "ball", "ant", ANT_DESTINATION, *FROZEN_FRESH),
+          _transfer("frozen-progress", "source", "ball", "ant", ANT_DESTINATION, *FROZEN_FRESH,
+                    *PROGRESS),
+          _transfer("frozen-block", "source-block", "ball", "ant", ANT_DESTINATION, *FROZEN_FRESH,
                     *BLOCK),
           _transfer("frozen-block-fall", "source-block", "ball", "ant", ANT_DESTINATION,
-                    *frozen, *BLOCK, "--ll-fall-reward", FALL_REWARD),
+                    *FROZEN_FRESH, *BLOCK, "--ll-fall-reward", FALL_REWARD),
           _transfer("frozen-soft-fall", "source-block", "ball", "ant", ANT_DESTINATION,
-                    *frozen, *BLOCK, "--ll-boundary-discount", "0.5", "--ll-fall-reward",
+                    *FROZEN_FRESH, *BLOCK, "--ll-boundary-discount", "0.5", "--ll-fall-reward",
                     FALL_REWARD))
   return Study("transfer-ant-ll",
                "Ball -> ant with a frozen HL: the default mode; the same with the ant LL's "
@@ -162,8 +166,6 @@ def transfer_ant_ll() -> Study:
                tuple(Comparison(a.name, "scratch") for a in arms[3:]), EVAL_10)
 
 
-PROGRESS = ("--guide-form", "progress")
-"""The guiding reward paid per step for that step's own progress along the subgoal."""
 EXPLORE = ("--hl.entropy-cost", "0.05", "--hl.entropy-cost-final", "0.001")
 """The HL's entropy bonus falling from 0.05 after its warm-up to 0.001 at the run's end."""
 LONG_BLOCKS = ("--k", "20", "--blocks-per-rollout", "2")
@@ -179,13 +181,14 @@ def hl_navigation() -> Study:
   works): each source's own learning, and its HL frozen over a fresh damaged-ball LL."""
   sources = tuple(_train(name, "ball", BALL, *flags) for name, flags in HL_SOURCES)
   moved = tuple(_transfer(f"frozen-{name}", name, "ball", "damaged-ball", DAMAGED_BALL,
-                          "--hl", "frozen", "--ll", "fresh") for name, _ in HL_SOURCES)
+                          *FROZEN_FRESH) for name, _ in HL_SOURCES)
   scratch = _train("scratch", "damaged-ball", DAMAGED_BALL)
   return Study("hl-navigation",
                "Ball sources with the guiding reward paid per step's progress, with a falling "
                "HL entropy bonus, and both with block-mode LL discounting (0.5 s or 1 s "
                "subgoals), against today's default; each source's HL frozen over a fresh "
-               "damaged-ball LL against the damaged ball from scratch.", (*sources, scratch, *moved),
+               "damaged-ball LL against the damaged ball from scratch.",
+               (*sources, scratch, *moved),
                (*(Comparison(a.name, "source") for a in sources[1:]),
                 *(Comparison(m.name, "scratch") for m in moved)), EVAL_10)
 
