@@ -2,6 +2,7 @@
 #   make train   [BODY=ball] [AGENT=hrl] [STEPS=N] [SEED=N] [RUN=dir] [ARGS="--flag value ..."]
 #   make transfer SRC=ball DST=ant [CKPT=run dir] [HL=frozen|finetune] [LL=fresh|finetune] ...
 #   make render  [BODY=ball] [RUN=dir]
+#   make evaluate RUN=dir [LAYOUTS="fresh eval train"] [EPISODES=N]
 #   make bench   [BODY=ball] [ARGS=...]
 #   make study NAME=<study> [SEEDS="0 1 2 3 4"] [BUDGET_S=540] [ARENA=short] [JOBS=N] [ARGS=...]
 #   make test        [TEST_JOBS=2]   (make test-fast: the quick tests alone, under 3 min)
@@ -16,7 +17,7 @@ opt = $(if $($(1)),--$(2) $($(1)))
 TRAIN_FLAGS = $(call opt,BODY,body) $(call opt,AGENT,agent) $(call opt,STEPS,total-steps) \
               $(call opt,SEED,seed) $(call opt,SEEDS,seeds) $(call opt,RUN,run)
 
-.PHONY: setup train transfer render bench test test-fast test-warp test-multihost clean-venv
+.PHONY: setup train transfer render evaluate bench test test-fast test-warp test-multihost clean-venv
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -36,6 +37,10 @@ transfer: $(STAMP)
 render: $(STAMP)
 	MUJOCO_GL=$${MUJOCO_GL:-egl} $(PY) -m hrljax.render $(call opt,BODY,body) $(call opt,RUN,run) \
 	  $(call opt,MEMBER,member) $(ARGS)
+
+evaluate: $(STAMP)
+	$(PY) -m hrljax.evaluate $(call opt,RUN,run) $(call opt,LAYOUTS,layouts) \
+	  $(call opt,EPISODES,episodes) $(ARGS)
 
 bench: $(STAMP)
 	$(PY) -m hrljax.bench $(call opt,BODY,body) $(ARGS)

@@ -1,5 +1,5 @@
-"""Bad input for every entry point (train, transfer, render, bench, study): one line on stderr,
-`error: ...`, exit status 2, no traceback, and nothing created or overwritten. The table
+"""Bad input for every entry point (train, transfer, render, evaluate, bench, study): one line
+on stderr, `error: ...`, exit status 2, no traceback, and nothing created or overwritten. The table
 below is docs/reliability.md's list of bad inputs and what each gets."""
 
 import hashlib
@@ -10,7 +10,7 @@ import sys
 import pytest
 
 from experiments import study
-from hrljax import render, train, transfer
+from hrljax import evaluate, render, train, transfer
 from hrljax.bench import cli as bench
 from hrljax.run import configio, rundir
 from hrljax.run.errors import cli
@@ -65,6 +65,17 @@ CASES = [
     ("render", ["--run", "{file}"], "run folder '{file}' is a file, not a folder"),
     ("render", ["--run", "{broken}"], "cannot load the agent of run '{broken}': cannot read"),
     ("render", ["--out", "{file}"], "the output folder {file} is a file"),
+    ("evaluate", [], "Missing from hrljax.evaluate: --run STR"),
+    ("evaluate", ["--run", "{new}"], "run folder '{new}' does not exist"),
+    ("evaluate", ["--run", "{file}"], "run folder '{file}' is a file, not a folder"),
+    ("evaluate", ["--run", "{run}", "--layouts", "test"], "unknown layout pool 'test'; valid: "
+     "train, eval, fresh"),
+    ("evaluate", ["--run", "{run}", "--episodes", "0"], "episodes must be at least 1, got 0"),
+    ("evaluate", ["--run", "{run}", "--out", "{notes}"], "--out {notes} is a folder"),
+    ("evaluate", ["--run", "{notes}"], "{notes} is not a run directory (no config.json)"),
+    ("evaluate", ["--run", "{broken}"], "cannot read {broken}/config.json"),
+    ("evaluate", ["--run", "{run}"], "cannot read the checkpoint of {run}: no readable "
+     "checkpoint in {run}/checkpoints"),
     ("bench", ["--body", "octopus"], "unknown body 'octopus'"),
     ("bench", ["--arena", "huge"], "invalid choice 'huge' for argument '--arena'"),
     ("bench", ["--bogus"], "Unrecognized options: --bogus"),
@@ -90,6 +101,7 @@ CASES = [
 
 MAINS = {"train": lambda argv: cli(train.main, argv),
          "transfer": lambda argv: cli(transfer.main, argv), "render": render.main,
+         "evaluate": lambda argv: cli(evaluate.main, argv),
          "bench": bench.main, "study": lambda argv: cli(study.main, argv)}
 
 

@@ -38,7 +38,8 @@ def make_env(body: str, layouts: str = "train", config: EnvConfig | None = None,
 
   Args:
     body: one of `BODIES`.
-    layouts: 'train' draws layouts from the training pool, 'eval' from the held-out pool.
+    layouts: 'train' draws layouts from the training pool, 'eval' from the held-out pool,
+      'fresh' from a third pool that training never uses (`arena.SPLITS`).
     config: a full config; when given, `overrides` must be empty.
     batch_size: how many envs one `jax.vmap` steps together (Warp physics sizes its contact
       pool for them; see `CorridorEnv`).

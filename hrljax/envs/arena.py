@@ -76,9 +76,15 @@ def wall_rects(layout: Layout, cfg: ArenaConfig) -> jax.Array:
                     jnp.minimum(inner, outer), jnp.maximum(inner, outer)], axis=-1)
 
 
+SPLITS = ("train", "eval", "fresh")
+"""The layout pools: training's, the held-out one training evaluates on, and a third that no
+run ever sees while it trains (`hrljax.evaluate`); each from its own key stream."""
+
+
 def pool_keys(cfg: ArenaConfig, split: str) -> jax.Array:
-  """Keys of the `split` ('train' or 'eval') pool; the two come from disjoint key streams."""
-  stream = {"train": 0, "eval": 1}[split]
+  """Keys of the `split` pool (one of `SPLITS`): `train_pool_size` for 'train',
+  `eval_pool_size` for the others; the three come from disjoint key streams."""
+  stream = SPLITS.index(split)
   size = cfg.train_pool_size if split == "train" else cfg.eval_pool_size
   return jax.random.split(jax.random.fold_in(jax.random.PRNGKey(cfg.layout_seed), stream), size)
 

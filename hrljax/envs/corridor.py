@@ -178,7 +178,8 @@ class CorridorEnv:
   Attributes:
     cfg: the environment config.
     walker: the body.
-    layouts: which pool reset draws layouts from: 'train' or the held-out 'eval'.
+    layouts: which pool reset draws layouts from: 'train', the held-out 'eval', or 'fresh'
+      (layouts no run trains or evaluates on while training; `arena.SPLITS`).
     mj_model: the compiled `mujoco.MjModel`.
     mjx_model: the same model on the device.
     substeps: the physics of one control step (`Substeps`, `mjx.Data -> mjx.Data`); an
@@ -192,8 +193,8 @@ class CorridorEnv:
 
   def __init__(self, cfg: EnvConfig, walker: Walker, layouts: str = "train",
                batch_size: int = 1):
-    if layouts not in ("train", "eval"):
-      raise ValueError(f"layouts must be 'train' or 'eval', got {layouts!r}")
+    if layouts not in arena.SPLITS:
+      raise ValueError(f"layouts must be one of {', '.join(arena.SPLITS)}, got {layouts!r}")
     self.cfg, self.walker, self.layouts = cfg, walker, layouts
     self.mj_model = build_model(cfg, walker)
     self.substeps = Substeps(self.mj_model, cfg.n_substeps, cfg.physics, batch_size)

@@ -76,7 +76,8 @@ class Metrics:
 
 @struct.dataclass
 class EvalMetrics:
-  """One episode per env on held-out layouts, greedy actions at both levels.
+  """One episode per env on the evaluation pool (held-out layouts unless `make_train` was told
+  otherwise), greedy actions at both levels.
 
   Attributes:
     episode_return: (E,) task return of each env's episode.
@@ -264,7 +265,7 @@ class Trainer:
                    skipped_updates=skipped)
 
   def evaluate(self, state: TrainState, key: jax.Array) -> EvalMetrics:
-    """One greedy episode in each of `cfg.eval_envs` envs on held-out layouts."""
+    """One greedy episode in each of `cfg.eval_envs` envs on the evaluation pool."""
     return self.evaluate_params(state.hl.params if state.hl is not None else None,
                                 state.ll.params, key)
 
@@ -322,9 +323,11 @@ def fresh_levels(cfg: TrainConfig, actor: Actor, env: CorridorEnv, key: jax.Arra
   return _strong(hl_state), _strong(ll_state)
 
 
-def make_train(cfg: TrainConfig) -> Trainer:
+def make_train(cfg: TrainConfig, eval_layouts: str = "eval") -> Trainer:
   """Validates `cfg` (the env's config included, once) and builds its trainer: both envs
-  compiled to MJX with their layout pools drawn, the actor, both rollouts.
+  compiled to MJX with their layout pools drawn, the actor, both rollouts. Evaluation plays
+  on the `eval_layouts` pool: the held-out one, unless a caller (`hrljax.evaluate`) names
+  another of `hrljax.envs.arena.SPLITS`.
 
   Raises:
     ValueError: on an invalid config, with a one-line message.
@@ -332,9 +335,9 @@ def make_train(cfg: TrainConfig) -> Trainer:
   cfg.validate()
   walker = get_walker(cfg.body)
   # Every member's envs are stepped by one vmap: Warp physics sizes its shared contact pool so.
-  batch = {"train": cfg.num_envs, "eval": cfg.eval_envs}
-  env, eval_env = (CorridorEnv(cfg.env, walker, pool, batch[pool] * cfg.population_size)
-                   for pool in ("train", "eval"))
+  size = cfg.population_size
+  env = CorridorEnv(cfg.env, walker, "train", cfg.num_envs * size)
+  eval_env = CorridorEnv(cfg.env, walker, eval_layouts, cfg.eval_envs * size)
   actor = make_actor(cfg, env.action_size)
   return Trainer(cfg=cfg, actor=actor,
                  rollout=Rollout(env, actor, cfg.guide_metric, cfg.guide_form),

@@ -99,7 +99,7 @@ EAST_POINTING = (7, 0, 1)
 when no wall is in it."""
 
 
-def _eval_scalars(ev, i: int) -> dict[str, float]:
+def eval_scalars(ev, i: int) -> dict[str, float]:
   """Member `i`'s evaluation as scalars: return, success and length as before populations, and
   what its HL asked for: the share of blocks per subgoal direction (`subgoal_0` east ...
   counter-clockwise), the entropy of that histogram (nats; log 8 = 2.08 is uniform), the share
@@ -326,7 +326,7 @@ class _Report:
     """Evaluates every member at update `u`: records, the curve, one line; a new window."""
     cfg, size, per_update = self.cfg, self.cfg.population_size, self.cfg.steps_per_update
     ev = jax.device_get(self.fns.evaluate(*_eval_args(cfg, state, u)))
-    scalars = [_eval_scalars(ev, i) for i in range(size)]
+    scalars = [eval_scalars(ev, i) for i in range(size)]
     for i, sc in enumerate(scalars):
       self.record.write("eval", u, u * per_update, sc, member=i)
     if devices.is_primary():
@@ -401,9 +401,14 @@ def _eval_args(cfg: TrainConfig, state: TrainState, u: int) -> tuple:
   """The arguments of `Population.evaluate_params` at update `u`: HL and LL parameters and the
   members' evaluation keys, `PRNGKey(seed + EVAL_KEY_OFFSET)` folded with `u`."""
   hl = state.hl.params if state.hl is not None else None
-  keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(
-      member_keys(cfg.member_seeds, EVAL_KEY_OFFSET), u)
-  return hl, state.ll.params, keys
+  return hl, state.ll.params, eval_keys(cfg.member_seeds, u)
+
+
+def eval_keys(seeds: tuple[int, ...], u: int) -> jax.Array:
+  """(P, 2) the members' evaluation keys at update `u`: `PRNGKey(seed + EVAL_KEY_OFFSET)`
+  folded with `u` (`hrljax.evaluate` replays them)."""
+  return jax.vmap(jax.random.fold_in, in_axes=(0, None))(
+      member_keys(seeds, EVAL_KEY_OFFSET), u)
 
 
 def _prepare(fns: Compiled, state: TrainState, eval_args: tuple, log) -> dict[str, Any]:

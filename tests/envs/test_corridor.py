@@ -165,25 +165,35 @@ def _coinciding(a: arena.Layout, b: arena.Layout) -> int:
 
 
 @pytest.mark.bodies("ball")
-def test_train_and_eval_pools_never_coincide(bodies):
-  """The held-out pool shares no layout with the training pool, on the short arena (the envs'
-  own `pool`, which is `arena.make_layouts` of their split) and on the full one; each pool
-  has the configured size, no repeated entry, and walls at least spacing_range[0] apart."""
+def test_the_three_pools_never_coincide(bodies):
+  """The held-out pool and the fresh one (`hrljax.evaluate`'s) share no layout with the
+  training pool or with each other, on the short arena (the envs' own `pool`, which is
+  `arena.make_layouts` of their split) and on the full one; each pool has the configured
+  size, no repeated entry, and walls at least spacing_range[0] apart."""
   train = bodies.jitted("ball").env
   held_out = make_env("ball", layouts="eval", arena="short")
+  fresh = make_env("ball", layouts="fresh", arena="short")
   a = train.cfg.arena
-  assert (train.layouts, held_out.layouts) == ("train", "eval")
-  assert (train.pool_size, held_out.pool_size) == (a.train_pool_size, a.eval_pool_size)
+  assert (train.layouts, held_out.layouts, fresh.layouts) == ("train", "eval", "fresh")
+  assert (train.pool_size, held_out.pool_size, fresh.pool_size) == (
+      a.train_pool_size, a.eval_pool_size, a.eval_pool_size)
   jax.tree.map(np.testing.assert_array_equal, held_out.pool, arena.make_layouts(a, "eval"))
+  jax.tree.map(np.testing.assert_array_equal, fresh.pool, arena.make_layouts(a, "fresh"))
   full = make_config("full").arena
-  pairs = [(train.pool, held_out.pool, a),
-           (arena.make_layouts(full, "train"), arena.make_layouts(full, "eval"), full)]
-  for train_pool, eval_pool, a in pairs:
+  pools = [(train.pool, held_out.pool, fresh.pool, a),
+           (*(arena.make_layouts(full, s) for s in arena.SPLITS), full)]
+  for train_pool, eval_pool, fresh_pool, a in pools:
     assert _coinciding(train_pool, eval_pool) == 0
+    assert _coinciding(train_pool, fresh_pool) == 0
+    assert _coinciding(eval_pool, fresh_pool) == 0
     assert _coinciding(train_pool, train_pool) == a.train_pool_size
     assert _coinciding(eval_pool, eval_pool) == a.eval_pool_size
-    gaps = np.diff(np.asarray(train_pool.wall_x), axis=-1)
+    assert _coinciding(fresh_pool, fresh_pool) == a.eval_pool_size
+    gaps = np.diff(np.asarray(fresh_pool.wall_x), axis=-1)
+    assert np.diff(np.asarray(train_pool.wall_x), axis=-1).min() >= a.spacing_range[0] - 1e-5
     assert gaps.min() >= a.spacing_range[0] - 1e-5
+  with pytest.raises(ValueError, match="layouts must be one of train, eval, fresh, got 'test'"):
+    make_env("ball", layouts="test", arena="short")
 
 
 def _editable(state):
