@@ -136,6 +136,10 @@ PROGRESS = ("--guide-form", "progress")
 FROZEN_FRESH = ("--hl", "frozen", "--ll", "fresh")
 """A transfer's modes: the source's HL frozen, a fresh LL."""
 
+SCRIPTED = ("--agent", "hrl-scripted")
+"""The hand-written HL that steers to the next wall's gap (`hrljax.hrl.scripted`) over a fresh
+LL: what a frozen HL that navigates could give the new body at best."""
+
 FALL_REWARD = "-1.0"
 """The LL's reward on falling in `transfer-ant-ll`: about eight blocks' guiding reward of an ant
 walking at 0.5 m/s along its subgoal."""
@@ -144,9 +148,10 @@ walking at 0.5 m/s along its subgoal."""
 def transfer_ant_ll() -> Study:
   """Why the ant's LL under the ball's frozen HL stalls (issue: transfer that works): the LL's
   reward form, its discount and a cost of falling, each arm a fresh ant LL under a frozen ball
-  HL."""
+  HL; and under the scripted HL, which navigates by construction."""
   arms = (_train("source", "ball", BALL), _train("source-block", "ball", BALL, *BLOCK),
           _train("scratch", "ant", ANT_DESTINATION),
+          _train("scripted", "ant", ANT_DESTINATION, *SCRIPTED),
           _transfer("frozen", "source", "ball", "ant", ANT_DESTINATION, *FROZEN_FRESH),
           _transfer("frozen-progress", "source", "ball", "ant", ANT_DESTINATION, *FROZEN_FRESH,
                     *PROGRESS),
@@ -158,7 +163,9 @@ def transfer_ant_ll() -> Study:
                     *FROZEN_FRESH, *BLOCK, "--ll-boundary-discount", "0.5", "--ll-fall-reward",
                     FALL_REWARD))
   return Study("transfer-ant-ll",
-               "Ball -> ant with a frozen HL: the default mode; the same with the ant LL's "
+               "Ball -> ant with a frozen HL: the scripted HL that steers to the gaps (can the "
+               "ant LL follow an HL that navigates, and does it beat scratch?); the default "
+               "mode; the same with the ant LL's "
                "guiding reward paid per step's progress; a block-mode source and LL "
                "(the measured lunge-and-fall); the same with falling costing the LL; and a "
                "soft boundary (gamma^L x 0.5 across subgoals) with that cost; each against "
@@ -183,13 +190,17 @@ def hl_navigation() -> Study:
   moved = tuple(_transfer(f"frozen-{name}", name, "ball", "damaged-ball", DAMAGED_BALL,
                           *FROZEN_FRESH) for name, _ in HL_SOURCES)
   scratch = _train("scratch", "damaged-ball", DAMAGED_BALL)
+  scripted = _train("scripted", "damaged-ball", DAMAGED_BALL, *SCRIPTED)
   return Study("hl-navigation",
                "Ball sources with the guiding reward paid per step's progress, with a falling "
                "HL entropy bonus, and both with block-mode LL discounting (0.5 s or 1 s "
                "subgoals), against today's default; each source's HL frozen over a fresh "
-               "damaged-ball LL against the damaged ball from scratch.",
-               (*sources, scratch, *moved),
+               "damaged-ball LL against the damaged ball from scratch, and the scripted HL "
+               "that steers to the gaps over a fresh damaged-ball LL (the best a frozen HL "
+               "could do).",
+               (*sources, scratch, scripted, *moved),
                (*(Comparison(a.name, "source") for a in sources[1:]),
+                Comparison("scripted", "scratch"),
                 *(Comparison(m.name, "scratch") for m in moved)), EVAL_10)
 
 

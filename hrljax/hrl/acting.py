@@ -16,8 +16,9 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from hrljax.envs.config import EnvConfig
 from hrljax.envs.corridor import Obs
-from hrljax.hrl import networks
+from hrljax.hrl import networks, scripted
 from hrljax.hrl.agent import HighLevel, LevelParams, LowLevel
 from hrljax.hrl.config import AgentSpec, TrainConfig
 
@@ -91,24 +92,30 @@ class Actor:
   Attributes:
     spec: what the agent is (whether it has an HL, what its LL sees).
     k: LL steps per HL decision.
-    high: the HL (unused by flat agents).
+    high: the HL (unused by flat agents; kept but not acting for a scripted HL).
     low: the LL, or the flat policy.
+    env: the env's config, whose minimap geometry a scripted HL reads.
   """
 
   spec: AgentSpec
   k: int
   high: HighLevel
   low: LowLevel
+  env: EnvConfig
 
   def decide(self, hl: LevelParams | None, obs: Obs, key: jax.Array,
              deterministic: bool = False) -> Decision:
     """One env's decision for the coming block: the HL's sample (its mode with
-    `deterministic`), or a constant subgoal 0 for a flat agent (`hl` None)."""
+    `deterministic`), the scripted HL's rule (log-probability 0), or a constant subgoal 0 for
+    a flat agent (`hl` None)."""
     hl_in = networks.hl_input(obs)
+    zero = jnp.zeros(())
     if hl is None:
-      zero = jnp.zeros(())
       return Decision(subgoal=jnp.zeros((), jnp.int32), logp=zero, value=zero, hl_in=hl_in,
                       start_pos=obs.pos)
+    if self.spec.hl_scripted:
+      return Decision(subgoal=scripted.subgoal(obs.minimap, obs.pos, self.env), logp=zero,
+                      value=self.high.value(hl, hl_in), hl_in=hl_in, start_pos=obs.pos)
     subgoal, logp, value = self.high.act(hl, hl_in, key, deterministic)
     return Decision(subgoal=subgoal, logp=logp, value=value, hl_in=hl_in, start_pos=obs.pos)
 
@@ -148,4 +155,4 @@ def make_actor(cfg: TrainConfig, action_size: int) -> Actor:
   """The actor of a training config for a body with `action_size` actuators."""
   spec = cfg.agent_spec
   return Actor(spec=spec, k=cfg.k, high=HighLevel(cfg.net),
-               low=LowLevel(cfg.net, action_size, with_minimap=spec.ll_minimap))
+               low=LowLevel(cfg.net, action_size, with_minimap=spec.ll_minimap), env=cfg.env)

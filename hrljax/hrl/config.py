@@ -12,10 +12,13 @@ from typing import Literal
 
 from hrljax.envs.config import EnvConfig, check_choices, check_range
 
-Agent = Literal["hrl", "flat", "flat-minimap", "hrl-noguide"]
+Agent = Literal["hrl", "flat", "flat-minimap", "hrl-noguide", "hrl-scripted"]
 """`hrl`: the paper's system. `flat`: a two-stream network like the LL trained on the task
 reward. `flat-minimap`: the same with the minimap as an extra input. `hrl-noguide`: the
-hierarchy with the LL trained on the task reward instead of the guiding reward."""
+hierarchy with the LL trained on the task reward instead of the guiding reward.
+`hrl-scripted`: the hierarchy with a hand-written HL that steers to the next wall's gap from
+the HL's own inputs (`hrljax.hrl.scripted`), never trained: an HL known to navigate, for the
+LL to learn under."""
 
 AGENTS: tuple[str, ...] = typing.get_args(Agent)
 
@@ -44,11 +47,14 @@ class AgentSpec:
     hierarchical: an HL picks a subgoal every k steps (else a flat policy acts alone).
     ll_reward: what the LL (or the flat policy) is trained on.
     ll_minimap: the LL's network also sees the minimap.
+    hl_scripted: the HL's subgoals come from `hrljax.hrl.scripted` (its network is kept, never
+      trained nor used to act).
   """
 
   hierarchical: bool
   ll_reward: LLReward
   ll_minimap: bool = False
+  hl_scripted: bool = False
 
 
 AGENT_SPECS: dict[str, AgentSpec] = {
@@ -56,6 +62,7 @@ AGENT_SPECS: dict[str, AgentSpec] = {
     "flat": AgentSpec(hierarchical=False, ll_reward="task"),
     "flat-minimap": AgentSpec(hierarchical=False, ll_reward="task", ll_minimap=True),
     "hrl-noguide": AgentSpec(hierarchical=True, ll_reward="task"),
+    "hrl-scripted": AgentSpec(hierarchical=True, ll_reward="guide", hl_scripted=True),
 }
 assert tuple(AGENT_SPECS) == AGENTS
 

@@ -201,7 +201,7 @@ class Trainer:
         ll_state, ll_terms = self._update_ll(state.ll, blocks, carry, key_ll, state.update)
         ll_state, skipped = _unless_nonfinite(state.ll, ll_state, ll_terms)
     hl_state, hl_terms = state.hl, _zero_terms()
-    if state.hl is not None and not cfg.freeze_hl:
+    if state.hl is not None and not (cfg.freeze_hl or cfg.agent_spec.hl_scripted):
       train_hl = lambda: self._update_hl(state.hl, blocks, carry, key_hl, state.update)
       with jax.named_scope("hl_ppo"):
         if cfg.hl_warmup_updates:

@@ -105,6 +105,10 @@ def test_every_study_resolves_through_the_real_parsers(tmp_path, monkeypatch, ar
     moved = nav[f"frozen-{name}"]  # the fresh LL keeps its source's reward form and discount
     assert (moved.body, moved.freeze_hl) == ("damaged-ball", True)
     assert (moved.guide_form, moved.ll_discount_mode) == form[name][:2]
+  assert (nav["scripted"].agent, nav["scripted"].body) == ("hrl-scripted", "damaged-ball")
+  ant = configs["transfer-ant-ll"]["scripted"]
+  assert (ant.agent, ant.body, ant.total_steps) == (
+      "hrl-scripted", "ant", 60_000_000 if arena == "full" else 3_000_000)
   assert configs["transfer-ant-ll"]["frozen-progress"].guide_form == "progress"
   assert configs["transfer-ant-ll"]["frozen"].guide_form == "average"
 

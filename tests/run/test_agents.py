@@ -52,13 +52,15 @@ def test_flat_run_trains_loads_and_acts(flat_run, first_obs):
     ("flat-minimap", (24, 64), False, "task"),
     ("hrl-noguide", (1, 1), True, "task"),
     ("hrl", (1, 1), True, "guide"),
-], ids=["flat", "flat-minimap", "hrl-noguide", "hrl"])
+    ("hrl-scripted", (1, 1), True, "guide"),
+], ids=["flat", "flat-minimap", "hrl-noguide", "hrl", "hrl-scripted"])
 def test_each_agent_builds_its_levels(first_obs, agent, minimap, hierarchical, reward):
   env, obs = first_obs
   cfg = tiny_config(agent=agent)
   trainer = make_train(cfg)
   spec = cfg.agent_spec
   assert spec.hierarchical == hierarchical and spec.ll_reward == reward
+  assert spec.hl_scripted == (agent == "hrl-scripted")
   assert trainer.actor.low.with_minimap == spec.ll_minimap == (agent == "flat-minimap")
   x = trainer.actor.ll_input(obs, jnp.int32(2))
   np.testing.assert_array_equal(x.minimap, obs.minimap if agent == "flat-minimap"
