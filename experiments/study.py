@@ -2,7 +2,7 @@
 
     python -m experiments.study NAME [--seeds 0 1 2 3 4] [--budget-s 540] [--arena short|full]
         [--root runs/studies] [--jobs N] [--steps N] [--args "train flags"] [--out DIR]
-        [--pack OUT_DIR] [--unpack TGZ ...] [--only arm,arm] [--report-only]
+        [--pack OUT_DIR] [--unpack TGZ ...] [--only arm,arm] [--report-only] [--gpu-memory F]
 
 A `Study` is a tuple of `Arm`s: each arm is one population run (one member per seed) of
 `hrljax.train` or of `hrljax.transfer` from another arm's run, in `ROOT/NAME/<arm>`. The
@@ -15,8 +15,9 @@ to stop (evaluated and checkpointed) before the call's deadline, no arm starts w
 arm is skipped, an incomplete one resumes: run the same command again until every arm is done.
 With `--jobs 1` (the default on a CPU) the arms run one after the other in this process, so
 arms of one config share its compiled functions; with more (4 on a GPU) each arm is a process
-of its own with `XLA_PYTHON_CLIENT_MEM_FRACTION` set to share the GPU, its output (without
-progress bars) in `ROOT/NAME/<arm>.log`; a failing arm does not stop the others.
+of its own with `XLA_PYTHON_CLIENT_MEM_FRACTION` set to share the GPU (`--gpu-memory`, 0.9 by
+default, split evenly between them: give two studies run side by side 0.45 each), its output
+(without progress bars) in `ROOT/NAME/<arm>.log`; a failing arm does not stop the others.
 
 After every call the report is written to `--out` (default `ROOT/NAME/report`): `table.md` and
 `table.json` (per arm: steps to 50% and 90% held-out success and final success and return, as
@@ -72,7 +73,8 @@ checkpoint and exit."""
 MIN_START_S = 60.0
 """No arm starts with a time budget below this."""
 GPU_MEMORY = 0.9
-"""The share of the GPU's memory that the processes of `--jobs N` split between them."""
+"""The share of the GPU's memory that the processes of `--jobs N` split between them (the
+default of `--gpu-memory`)."""
 PACK_LIMIT = 16 * 2**20 - 2**16
 """Bytes a packed file stays under (16 MiB, less a margin)."""
 PACK_FILES = 8
@@ -387,10 +389,11 @@ def module_command(entry: str) -> list[str]:
   return [sys.executable, "-m", ENTRIES[entry]]
 
 
-def subprocesses(jobs: int, command: Callable[[str], list[str]] = module_command) -> Launch:
-  """A launcher of one process per task, each with `GPU_MEMORY / jobs` of the GPU's memory
+def subprocesses(jobs: int, command: Callable[[str], list[str]] = module_command,
+                 memory: float = GPU_MEMORY) -> Launch:
+  """A launcher of one process per task, each with `memory / jobs` of the GPU's memory
   (`XLA_PYTHON_CLIENT_MEM_FRACTION`, at most JAX's default 0.75)."""
-  fraction = min(GPU_MEMORY / jobs, 0.75)
+  fraction = min(memory / jobs, 0.75)
   env = {**os.environ, "XLA_PYTHON_CLIENT_MEM_FRACTION": f"{fraction:.3f}",
          "PYTHONUNBUFFERED": "1"}
 
@@ -882,6 +885,8 @@ def parse(argv: list[str]) -> argparse.Namespace:
                  help="archives of an earlier --pack to restore under ROOT first")
   p.add_argument("--only", default=None, help="run only these arms (comma-separated)")
   p.add_argument("--report-only", action="store_true")
+  p.add_argument("--gpu-memory", type=float, default=GPU_MEMORY,
+                 help="share of the GPU's memory the arms' processes split (default 0.9)")
   return p.parse_args(argv)
 
 
@@ -914,6 +919,8 @@ def _check_options(args: argparse.Namespace) -> None:
     raise UserError(f"--steps must be at least 1, got {args.steps}")
   if not args.budget_s >= 0:
     raise UserError(f"--budget-s must be >= 0 (0: none), got {args.budget_s}")
+  if not 0 < args.gpu_memory <= 1:
+    raise UserError(f"--gpu-memory must be in (0, 1], got {args.gpu_memory}")
   for path, what in ((args.root, "--root"), (args.out, "--out"), (args.pack, "--pack")):
     if path is not None:
       check_writable_dir(path, what)
@@ -957,7 +964,7 @@ def main(argv: list[str], studies: Mapping[str, Study] | None = None) -> int:
   outcome = {}
   if not args.report_only:
     budget = Budget(deadline=start + args.budget_s if args.budget_s > 0 else None)
-    launch = in_process if jobs == 1 else subprocesses(jobs)
+    launch = in_process if jobs == 1 else subprocesses(jobs, memory=args.gpu_memory)
     outcome = schedule(selected, launch, jobs, budget, known={t.arm: t for t in tasks})
   out = args.out or os.path.join(study_dir(study, opts), "report")
   data = write_report(study, tasks, opts, out)

@@ -90,6 +90,7 @@ CASES = [
     ("study", [*STUDY, "--seeds", "x"], "argument --seeds: invalid int value: 'x'"),
     ("study", [*STUDY, "--steps", "0"], "--steps must be at least 1, got 0"),
     ("study", [*STUDY, "--budget-s", "-5"], "--budget-s must be >= 0 (0: none), got -5.0"),
+    ("study", [*STUDY, "--gpu-memory", "1.5"], "--gpu-memory must be in (0, 1], got 1.5"),
     ("study", [*STUDY, "--args", "--bogus 1"], "arm hrl-ball: Unrecognized options: --bogus, 1"),
     ("study", [*STUDY, "--args", "--agent ppo"], "arm hrl-ball: invalid choice 'ppo'"),
     ("study", [*STUDY, "--args", "--k 0"], "arm hrl-ball: k must be at least 1, got 0"),

@@ -326,7 +326,8 @@ def test_processes_share_the_gpu_log_filtered_and_fail_alone(tmp_path):
   script.write_text(FAKE_ENTRY)
   s = Study("procs", "", (_arm("source"), _arm("broken"), _arm("moved", source="source")))
   tasks = study.plan(s, Options(seeds=(0, 1), root=str(tmp_path / "runs")))
-  launch = study.subprocesses(2, command=lambda entry: [sys.executable, str(script), entry])
+  launch = study.subprocesses(2, command=lambda entry: [sys.executable, str(script), entry],
+                              memory=0.6)
   lines = []
   out = study.schedule(tasks, launch, 2, Budget(deadline=time.time() + 1000),
                        log=lines.append, poll_s=0.05)
@@ -334,7 +335,7 @@ def test_processes_share_the_gpu_log_filtered_and_fail_alone(tmp_path):
   assert "[broken] failed (exit 3): boom" in lines
   fake = {t.arm: json.load(open(os.path.join(t.run_dir, "fake.json")))
           for t in tasks if t.arm != "broken"}
-  assert fake["source"]["mem"] == "0.450" and fake["moved"]["entry"] == "transfer"
+  assert fake["source"]["mem"] == "0.300" and fake["moved"]["entry"] == "transfer"
   assert fake["moved"]["source"]["complete"] and fake["moved"]["start"] >= fake["source"]["end"]
   budget = float(_value(fake["source"]["argv"], "--time-budget-s"))
   assert 900 < budget <= 970
