@@ -16,7 +16,7 @@ from flax import struct
 
 from hrljax.envs.corridor import CorridorEnv
 from hrljax.envs.walkers import get_walker
-from hrljax.hrl import networks, ppo, targets
+from hrljax.hrl import networks, ppo, scripted, targets
 from hrljax.hrl.acting import Actor, make_actor
 from hrljax.hrl.agent import LevelParams
 from hrljax.hrl.config import N_SUBGOALS, TrainConfig
@@ -88,6 +88,9 @@ class EvalMetrics:
       (flat agents: all zeros).
     guide_per_block: (E,) the mean guiding reward summed over a block (in the run's guide
       form: Eq. (1) for 'average', the displacement along the subgoal for 'progress').
+    rule_blocks: (E,) how many of the episode's blocks asked for the subgoal the scripted HL
+      (`hrljax.hrl.scripted`, the next wall's gap) would have asked for from the same input
+      (flat agents: 0).
   """
 
   episode_return: jax.Array
@@ -96,6 +99,7 @@ class EvalMetrics:
   x_reached: jax.Array
   subgoal_counts: jax.Array
   guide_per_block: jax.Array
+  rule_blocks: jax.Array
 
 
 def _zero_terms() -> PPOTerms:
@@ -281,13 +285,19 @@ class Trainer:
     n_ran = jnp.maximum(jnp.sum(ran, axis=0), 1)
     chosen = jax.nn.one_hot(blocks.decision.subgoal, N_SUBGOALS) * ran[..., None]
     x = jnp.where(s.valid, s.pos[..., 0], -jnp.inf)
+    hl_in = blocks.decision.hl_in
+    rule = jax.vmap(jax.vmap(lambda m, v: scripted.subgoal(m, v[:2], cfg.env)))(hl_in.minimap,
+                                                                               hl_in.vec)
+    agrees = (rule == blocks.decision.subgoal) & ran
     return EvalMetrics(episode_return=jnp.sum(s.task_reward, axis=(0, 1)),
                        success=jnp.any(s.success, axis=(0, 1)),
                        length=jnp.sum(s.valid, axis=(0, 1)),
                        x_reached=jnp.max(x, axis=(0, 1)),
                        subgoal_counts=(jnp.sum(chosen, axis=0) if self.actor.spec.hierarchical
                                        else jnp.zeros_like(chosen[0])),
-                       guide_per_block=jnp.sum(s.guide_reward, axis=(0, 1)) / n_ran)
+                       guide_per_block=jnp.sum(s.guide_reward, axis=(0, 1)) / n_ran,
+                       rule_blocks=(jnp.sum(agrees, axis=0) if self.actor.spec.hierarchical
+                                    else jnp.zeros_like(n_ran)))
 
 
 def fresh_params(actor: Actor, env: CorridorEnv,

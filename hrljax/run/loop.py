@@ -103,8 +103,9 @@ def eval_scalars(ev, i: int) -> dict[str, float]:
   """Member `i`'s evaluation as scalars: return, success and length as before populations, and
   what its HL asked for: the share of blocks per subgoal direction (`subgoal_0` east ...
   counter-clockwise), the entropy of that histogram (nats; log 8 = 2.08 is uniform), the share
-  of blocks asking for a direction that is not east-pointing, the guiding reward per block
-  and the x reached (means over envs)."""
+  of blocks asking for a direction that is not east-pointing, the share asking for what the
+  scripted HL would (`rule_agreement`: whether the HL steers to the gaps), the guiding reward
+  per block and the x reached (means over envs)."""
   counts = ev.subgoal_counts[i].sum(axis=0)
   share = counts / max(counts.sum(), 1)
   nonzero = share[share > 0]
@@ -118,6 +119,7 @@ def eval_scalars(ev, i: int) -> dict[str, float]:
     out.update({f"subgoal_{j}": float(v) for j, v in enumerate(share)})
     out["subgoal_entropy"] = float(-np.sum(nonzero * np.log(nonzero)))
     out["non_east_share"] = float(1 - share[list(EAST_POINTING)].sum())
+    out["rule_agreement"] = float(ev.rule_blocks[i].sum() / counts.sum())
   return out
 
 

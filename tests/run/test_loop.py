@@ -160,7 +160,8 @@ def test_load_policy_member(population_source):
 def test_evaluation_records_what_the_hl_asked_for(source_run):
   """The held-out evaluation's subgoal histogram counts one decision per block an episode ran
   (episodes start at a block boundary, so ceil(length / k) blocks), and the metrics record the
-  same evaluation's shares, their entropy and the non-east share."""
+  same evaluation's shares, their entropy, the non-east share and the share of blocks that
+  asked for the scripted HL's subgoal."""
   cfg = tiny_config()
   fns = loop.compiled(cfg)
   saved = _restore(source_run, cfg)
@@ -175,6 +176,8 @@ def test_evaluation_records_what_the_hl_asked_for(source_run):
   share = counts.sum(0) / counts.sum()
   np.testing.assert_allclose([record[f"subgoal_{j}"] for j in range(8)], share, atol=1e-6)
   assert record["non_east_share"] == pytest.approx(1 - share[[7, 0, 1]].sum())
+  assert np.all(ev.rule_blocks[0] <= counts.sum(-1))
+  assert record["rule_agreement"] == pytest.approx(ev.rule_blocks[0].sum() / counts.sum())
   p = share[share > 0]
   assert record["subgoal_entropy"] == pytest.approx(-np.sum(p * np.log(p)))
   assert record["x_reached"] == pytest.approx(float(np.mean(ev.x_reached[0])))
