@@ -636,13 +636,14 @@ def _reached(stats: dict, members: int) -> str:
 
 def _arm_row(name: str, r: dict) -> str:
   if "aggregate" not in r:
-    return f"| {name} | {r['entry']} | - | - | {r['status']} | 0 | - | - | - | - |"
+    return f"| {name} | {r['entry']} | - | - | {r['status']} | 0 | - | - | - | - | - |"
   agg, p = r["aggregate"], r["aggregate"]["members"]
   ret = lambda x: f"{x:.1f}"
   return (f"| {name} | {r['entry']} | {r['body']} | {r['agent']} | {r['status']} | "
           f"{r['env_steps']:,} of {r['target_steps']:,} | {_reached(agg['steps_to_50'], p)} | "
           f"{_reached(agg['steps_to_90'], p)} | {_spread(agg['final_success'], _pct)} | "
-          f"{_spread(agg['final_return'], ret)} |")
+          f"{_spread(agg['final_return'], ret)} | "
+          f"{_spread(agg.get('final_rule_agreement', {'mean': None}), lambda x: f'{x:.2f}')} |")
 
 
 def _comparison_rows(c: dict) -> list[str]:
@@ -679,11 +680,12 @@ def markdown(data: dict) -> str:
            data["description"], "",
            f"Runs in `{data['root']}`. Held-out success: greedy evaluations on held-out "
            "layouts. Steps to a level: mean [min, max] over the members that reached it, and how "
-           "many did; final success and return: the last evaluation, mean [min, max] over "
+           "many did; final success, return and HL rule agreement (the share of blocks "
+           "asking for the scripted HL's subgoal): the last evaluation, mean [min, max] over "
            "members.", "",
            "| arm | entry | body | agent | status | env steps per member | steps to 50% "
-           "| steps to 90% | final success | final return |",
-           "|---|---|---|---|---|---:|---|---|---|---|",
+           "| steps to 90% | final success | final return | HL rule agreement |",
+           "|---|---|---|---|---|---:|---|---|---|---|---|",
            *(_arm_row(name, r) for name, r in data["arms"].items())]
   if data["comparisons"]:
     lines += ["", "### Comparisons: steps to 50% held-out success, seed by seed", "",

@@ -74,15 +74,21 @@ def first_reaching(records: list[dict], level: float) -> int | None:
 
 
 def member_summaries(records: list[dict], seeds: tuple[int, ...]) -> list[dict[str, Any]]:
-  """Per member: its seed, the first env steps at each of `LEVELS` and its last evaluation."""
+  """Per member: its seed, the first env steps at each of `LEVELS` and its last evaluation
+  (return, success, length and, for an HL, its `rule_agreement`)."""
   out = []
   for i, seed in enumerate(seeds):
     ev = evals(records, i)
     row = {"member": i, "seed": seed}
     row.update({f"steps_to_{round(100 * lv)}": first_reaching(ev, lv) for lv in LEVELS})
-    row["final_eval"] = {k: ev[-1][k] for k in ("return", "success", "length")} if ev else {}
+    row["final_eval"] = ({k: ev[-1][k] for k in FINAL_FIELDS if k in ev[-1]} if ev else {})
     out.append(row)
   return out
+
+
+FINAL_FIELDS = ("return", "success", "length", "rule_agreement")
+"""What a member summary keeps of its last evaluation (`rule_agreement`: HL runs since it was
+recorded)."""
 
 
 def _stats(values: list[float]) -> dict[str, float | None]:
@@ -94,11 +100,13 @@ def _stats(values: list[float]) -> dict[str, float | None]:
 
 
 def aggregate(rows: list[dict[str, Any]]) -> dict[str, Any]:
-  """Mean, std, min and max over members of the final success and return and of the first
-  env steps at each of `LEVELS` (over the members that reached it; `reached` counts them)."""
+  """Mean, std, min and max over members of the final success, return and HL rule agreement
+  (over the members that recorded it) and of the first env steps at each of `LEVELS` (over the
+  members that reached it; `reached` counts them)."""
   out = {"members": len(rows)}
-  for name in ("success", "return"):
-    out[f"final_{name}"] = _stats([r["final_eval"][name] for r in rows if r["final_eval"]])
+  for name in ("success", "return", "rule_agreement"):
+    out[f"final_{name}"] = _stats([r["final_eval"][name] for r in rows
+                                   if name in r["final_eval"]])
   for lv in LEVELS:
     key = f"steps_to_{round(100 * lv)}"
     reached = [r[key] for r in rows if r[key] is not None]

@@ -399,6 +399,7 @@ def test_report_of_hand_written_runs(tmp_path):
   assert moved["steps_to_50"] == {"mean": 150_000, "std": 50_000, "min": 100_000,
                                   "max": 200_000, "reached": 2}
   assert moved["steps_to_90"]["reached"] == 1 and moved["final_success"]["mean"] == 0.5
+  assert moved["final_rule_agreement"]["mean"] is None  # runs from before it was recorded
   assert data["arms"]["moved"]["curve"] == {"steps": list(STEPS), "mean": [0, 0.25, 0.75, 0.5],
                                             "min": [0, 0, 0.5, 0.25], "max": [0, 0.5, 1, 0.75]}
   assert data["arms"]["late"] == {"entry": "train", "source": None, "status": "not started",
@@ -509,8 +510,10 @@ def _check_report(tmp_path, source: str, moved: str) -> None:
   assert [m["seed"] for m in data["arms"]["moved"]["members"]] == [0, 1]
   assert [r["seed"] for r in data["comparisons"][0]["per_seed"]] == [0, 1]
   text = open(tmp_path / "runs" / "tiny" / "report" / "table.md").read()
-  ret = agg["final_return"]
-  assert f"| {ret['mean']:.1f} [{ret['min']:.1f}, {ret['max']:.1f}] |" in text
+  ret, rule = agg["final_return"], agg["final_rule_agreement"]
+  assert rule["mean"] == pytest.approx(np.mean([r["rule_agreement"] for r in last]))
+  assert (f"| {ret['mean']:.1f} [{ret['min']:.1f}, {ret['max']:.1f}] | "
+          f"{rule['mean']:.2f} [{rule['min']:.2f}, {rule['max']:.2f}] |") in text
 
 
 def _check_pack(pack, source: str) -> None:
