@@ -32,9 +32,10 @@ metres: it lines up with the gap first instead of cutting into the wall's tip.""
 AIM_PAST_M = 1.0
 """How far past the next wall the aim lies once the walker is in the gap's band, metres: the
 way then points mostly down the corridor, through the gap."""
-GAP_MARGIN_M = 0.4
-"""How far beyond the wall's tip the walker must be to count as in the gap's band, metres
-(more than the ball's radius, 0.3 m)."""
+GAP_MARGIN_M = 0.6
+"""How far beyond the wall's tip the walker must be to count as in the gap's band, metres: a
+body up to 0.55 m across its middle clears the tip when the aim turns down the corridor (the
+ball is 0.3 m); the narrowest gap (1.5 m) still has a band 0.9 m wide."""
 
 
 def aim_point(window: jax.Array, pos: jax.Array, cfg: EnvConfig) -> tuple[jax.Array, jax.Array]:

@@ -81,15 +81,16 @@ def _blocked(p: np.ndarray, rects: np.ndarray, radius: float, a) -> np.ndarray:
 
 
 @pytest.mark.parametrize("arena_name", ["short", "full"])
-def test_a_point_walker_following_it_reaches_the_goal_in_every_layout(arena_name):
-  """A disc of the ball's size (0.3 m) that moves 0.25 m a step along the scripted subgoal,
-  picked anew every 2 steps (a 0.5 s block at 1 m/s), sliding along a wall it would enter,
-  reaches the goal in every layout of the held-out pool within twice the straight course's
-  steps."""
+@pytest.mark.parametrize("radius", [0.3, 0.55], ids=["ball", "wider"])
+def test_a_point_walker_following_it_reaches_the_goal_in_every_layout(arena_name, radius):
+  """A disc of the ball's size (0.3 m) or wider (0.55 m) that moves 0.25 m a step along the
+  scripted subgoal, picked anew every 2 steps (a 0.5 s block at 1 m/s), sliding along a wall
+  it would enter, reaches the goal in every layout of the held-out pool within twice the
+  straight course's steps."""
   cfg = make_config(arena_name)
   a = cfg.arena
   pool = arena.make_layouts(a, "eval")
-  radius, step, every = 0.3, 0.25, 2
+  step, every = 0.25, 2
   cmaps = jax.vmap(lambda l: mm.course_map(l, cfg))(pool)
   rects = np.asarray(jax.vmap(lambda l: arena.wall_rects(l, a))(pool))
   decide = jax.jit(jax.vmap(lambda cmap, p: scripted.subgoal(mm.minimap(cmap, p, cfg), p, cfg)))
