@@ -179,8 +179,11 @@ LONG_BLOCKS = ("--k", "20", "--blocks-per-rollout", "2")
 """Subgoals of 1 s (20 LL steps) instead of 0.5 s, the rollout kept at 40 steps per env."""
 HL_SOURCES = (("source", ()), ("source-progress", PROGRESS), ("source-explore", EXPLORE),
               ("source-block-explore", (*PROGRESS, *BLOCK, *EXPLORE)),
-              ("source-block-k20-explore", (*PROGRESS, *BLOCK, *EXPLORE, *LONG_BLOCKS)))
-"""The ball sources of `hl-navigation`: today's default, then one change, three, or four."""
+              ("source-block-k20-explore", (*PROGRESS, *BLOCK, *EXPLORE, *LONG_BLOCKS)),
+              ("source-soft-k20-explore", (*PROGRESS, *BLOCK, "--ll-boundary-discount", "0.5",
+                                           *EXPLORE, *LONG_BLOCKS)))
+"""The ball sources of `hl-navigation`: today's default, then one change, three, four, or five
+(the last: the LL's discount across a subgoal boundary halved instead of cut)."""
 
 
 def hl_navigation() -> Study:

@@ -98,6 +98,10 @@ def test_every_study_resolves_through_the_real_parsers(tmp_path, monkeypatch, ar
   assert form["source-explore"] == ("average", "constant", 0.05, 0.001)
   assert form["source-block-explore"] == ("progress", "block", 0.05, 0.001)
   assert form["source-block-k20-explore"] == form["source-block-explore"]
+  assert form["source-soft-k20-explore"] == form["source-block-explore"]
+  assert (nav["source-soft-k20-explore"].ll_boundary_discount,
+          nav["frozen-source-soft-k20-explore"].ll_boundary_discount,
+          nav["source-block-k20-explore"].ll_boundary_discount) == (0.5, 0.5, 0.0)
   assert (nav["source-block-k20-explore"].k, nav["source-block-k20-explore"].unroll_length,
           nav["frozen-source-block-k20-explore"].k) == (20, 40, 20)
   for name in ("source", "source-progress", "source-explore", "source-block-explore",
