@@ -643,7 +643,7 @@ def _arm_row(name: str, r: dict) -> str:
           f"{r['env_steps']:,} of {r['target_steps']:,} | {_reached(agg['steps_to_50'], p)} | "
           f"{_reached(agg['steps_to_90'], p)} | {_spread(agg['final_success'], _pct)} | "
           f"{_spread(agg['final_return'], ret)} | "
-          f"{_spread(agg.get('final_rule_agreement', {'mean': None}), lambda x: f'{x:.2f}')} |")
+          f"{_spread(agg['final_rule_agreement'], lambda x: f'{x:.2f}')} |")
 
 
 def _comparison_rows(c: dict) -> list[str]:

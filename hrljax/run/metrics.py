@@ -73,6 +73,11 @@ def first_reaching(records: list[dict], level: float) -> int | None:
   return next((r["env_steps"] for r in records if r["success"] >= level), None)
 
 
+FINAL_FIELDS = ("return", "success", "length", "rule_agreement")
+"""What a member summary keeps of its last evaluation (`rule_agreement`: HL runs since it was
+recorded)."""
+
+
 def member_summaries(records: list[dict], seeds: tuple[int, ...]) -> list[dict[str, Any]]:
   """Per member: its seed, the first env steps at each of `LEVELS` and its last evaluation
   (return, success, length and, for an HL, its `rule_agreement`)."""
@@ -84,11 +89,6 @@ def member_summaries(records: list[dict], seeds: tuple[int, ...]) -> list[dict[s
     row["final_eval"] = ({k: ev[-1][k] for k in FINAL_FIELDS if k in ev[-1]} if ev else {})
     out.append(row)
   return out
-
-
-FINAL_FIELDS = ("return", "success", "length", "rule_agreement")
-"""What a member summary keeps of its last evaluation (`rule_agreement`: HL runs since it was
-recorded)."""
 
 
 def _stats(values: list[float]) -> dict[str, float | None]:
