@@ -1,12 +1,14 @@
 """Top-down pictures of whole held-out episodes of a run's agent, one panel per episode.
 
     python -m experiments.paths RUN_DIR [--member I | --all-members] [--episodes 4] [--seed 0]
-        [--out PNG]
+        [--layouts eval|fresh|train] [--out PNG]
 
 The agent of member `I` (default 0; `--all-members`: every member, one row of panels each),
-greedy at both levels, plays `--episodes` whole episodes on held-out layouts, from the first
-reset keys of `--seed` that draw distinct layouts (while the pool has enough): every member
-plays the same layouts from the same start poses. A panel shows the corridor from above
+greedy at both levels, plays `--episodes` whole episodes on the layouts of a pool (`--layouts`:
+the held-out 'eval' pool the run's curves report, by default; 'fresh', layouts no run trains or
+evaluates on, `hrljax.envs.arena.SPLITS`; or 'train'), from the first reset keys of `--seed`
+that draw distinct layouts (while the pool has enough): every member plays the same layouts
+from the same start poses. A panel shows the corridor from above
 (floor, side and end walls, the layout's jutting walls, the goal line), the walker's path
 coloured by step and, for a hierarchical agent, an arrow in the subgoal's direction at every HL
 block start (every `k` steps): whether the HL navigates around the walls or just says "east".
@@ -35,7 +37,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
 from hrljax.envs import make_env
-from hrljax.envs.arena import Layout, wall_rects
+from hrljax.envs.arena import SPLITS, Layout, wall_rects
 from hrljax.envs.config import ArenaConfig
 from hrljax.envs.corridor import CorridorEnv
 from hrljax.hrl.agent import LevelParams
@@ -54,6 +56,9 @@ PATH_CMAP = "viridis"
 """Colours of the path by step, from 0 to the longest episode's end (no magenta in it)."""
 CANDIDATE_KEYS = 8
 """Reset keys tried per episode in search of distinct layouts."""
+POOL_NAMES = {"eval": "held-out layouts", "fresh": "fresh layouts (never trained or evaluated on)",
+              "train": "training layouts"}
+"""How a figure's title names each pool of `SPLITS`."""
 
 
 @struct.dataclass
@@ -94,10 +99,10 @@ class Trace:
 
 @dataclasses.dataclass(frozen=True)
 class Player:
-  """The held-out env of a run's config and its two jitted functions.
+  """The env of a run's config on one layout pool, and its two jitted functions.
 
   Attributes:
-    env: the env on the held-out layouts.
+    env: the env on the pool's layouts.
     run: `(hl, ll, keys) -> Trace`, one greedy episode from each reset key of `keys` (E,).
     layouts: `keys -> (E,) int32`, the layout each reset key draws.
   """
@@ -108,10 +113,10 @@ class Player:
 
 
 @functools.lru_cache(maxsize=4)
-def player(cfg: TrainConfig, action_size: int) -> Player:
-  """The `Player` of a run's config and body's action size; cached, so members, calls and
-  tests in one process compile it once."""
-  env = make_env(cfg.body, layouts="eval", config=cfg.env)
+def player(cfg: TrainConfig, action_size: int, layouts: str = "eval") -> Player:
+  """The `Player` of a run's config and body's action size on the pool `layouts` (one of
+  `SPLITS`); cached, so members, calls and tests in one process compile it once."""
+  env = make_env(cfg.body, layouts=layouts, config=cfg.env)
 
   def run(hl: LevelParams | None, ll: LevelParams, keys: jax.Array) -> Trace:
     # The loaded policy's parameters as arguments, not constants (`act` reads no `update`).
@@ -149,7 +154,7 @@ class Episode:
     block_starts: (blocks, 2) torso xy where each HL block started (empty for flat agents).
     subgoals: (blocks,) int the subgoal chosen at each block start.
     walls: (n_walls, 4) the layout's jutting walls inside the corridor, rows [x0, x1, y0, y1].
-    layout: the layout's index in the held-out pool.
+    layout: the layout's index in its pool.
     success: the walker crossed the goal line.
     episode_return: the task return, summed over the episode's steps.
   """
@@ -175,7 +180,7 @@ class Episode:
 
 def episodes(trace: Trace, pool: Layout, arena: ArenaConfig,
              hierarchical: bool) -> list[Episode]:
-  """The E episodes of `trace` (numpy) on the layouts of `pool` (the held-out pool)."""
+  """The E episodes of `trace` (numpy) on the layouts of `pool` (the pool it played)."""
   out = []
   for e in range(trace.layout.shape[0]):
     s = jax.tree.map(lambda x: x[:, e], trace.steps)
@@ -191,21 +196,23 @@ def episodes(trace: Trace, pool: Layout, arena: ArenaConfig,
   return out
 
 
-def reset_keys(policy: Policy, seed: int, n: int) -> jax.Array:
-  """(n,) reset keys, split from `seed`, whose episodes start on distinct layouts of the
-  held-out pool; layouts repeat only once every layout is used or more keys would be needed."""
+def reset_keys(policy: Policy, seed: int, n: int, layouts: str = "eval") -> jax.Array:
+  """(n,) reset keys, split from `seed`, whose episodes start on distinct layouts of the pool
+  `layouts`; layouts repeat only once every layout is used or more keys would be needed."""
   candidates = jax.random.split(jax.random.PRNGKey(seed), CANDIDATE_KEYS * n)
-  layouts = np.asarray(player(policy.config, policy.action_size).layouts(candidates))
+  drawn = player(policy.config, policy.action_size, layouts).layouts(candidates)
+  layouts = np.asarray(drawn)
   _, first = np.unique(layouts, return_index=True)
   first = np.sort(first)
   rest = np.setdiff1d(np.arange(len(layouts)), first)
   return candidates[np.concatenate([first, rest])[:n]]
 
 
-def play(policy: Policy, keys: jax.Array) -> list[Episode]:
-  """Greedy episodes of `policy` on held-out layouts, one from each reset key of `keys` (E,)."""
+def play(policy: Policy, keys: jax.Array, layouts: str = "eval") -> list[Episode]:
+  """Greedy episodes of `policy` on the pool `layouts` (one of `SPLITS`), one from each reset
+  key of `keys` (E,)."""
   cfg = policy.config
-  p = player(cfg, policy.action_size)
+  p = player(cfg, policy.action_size, layouts)
   trace = jax.tree.map(np.asarray, p.run(policy.hl_params, policy.ll_params, keys))
   return episodes(trace, p.env.pool, cfg.env.arena, cfg.hierarchical)
 
@@ -309,10 +316,14 @@ def _parse(argv: list[str]) -> argparse.Namespace:
   which.add_argument("--all-members", action="store_true", help="one row of panels per member")
   p.add_argument("--episodes", type=int, default=4)
   p.add_argument("--seed", type=int, default=0, help="seeds the episodes' reset keys")
+  p.add_argument("--layouts", default="eval",
+                 help=f"the layout pool, one of {', '.join(SPLITS)} (default eval: held out)")
   p.add_argument("--out", default=None, help="PNG to write (default: in RUN_DIR)")
   args = p.parse_args(argv)
   if args.episodes < 1:
     raise UserError(f"--episodes must be at least 1, got {args.episodes}")
+  if args.layouts not in SPLITS:
+    raise UserError(f"unknown layout pool {args.layouts!r}; valid pools: {', '.join(SPLITS)}")
   return args
 
 
@@ -322,12 +333,12 @@ def main(argv: list[str]) -> int:
   first = load_policy(args.run_dir, member=args.member or 0)
   cfg = first.config
   members = range(cfg.population_size) if args.all_members else [first.member]
-  keys = reset_keys(first, args.seed, args.episodes)
+  keys = reset_keys(first, args.seed, args.episodes, args.layouts)
   rows = []
   for m in members:
     policy = first if m == first.member else load_policy(args.run_dir, member=m)
     label = f"member {m} (seed {policy.seed})"
-    eps = play(policy, keys)
+    eps = play(policy, keys, args.layouts)
     for e, ep in enumerate(eps):
       print(describe(label, e, ep, cfg.hierarchical))
     rows.append((label, eps))
@@ -335,7 +346,7 @@ def main(argv: list[str]) -> int:
             if cfg.hierarchical else "flat agent: no subgoals")
   fig = figure(rows, cfg.env.arena, (
       f"{cfg.agent} agent, {cfg.body}: {args.run_dir} (update {first.update}); greedy episodes "
-      f"on held-out layouts, reset seed {args.seed}; path coloured by step, {arrows}"))
+      f"on {POOL_NAMES[args.layouts]}, reset seed {args.seed}; path coloured by step, {arrows}"))
   out = args.out or default_out(args.run_dir, None if args.all_members else first.member,
                                 cfg.population_size)
   save(fig, out)

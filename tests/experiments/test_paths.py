@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from experiments import paths
-from hrljax.envs.arena import make_layouts
+from hrljax.envs.arena import make_layouts, wall_rects
 from hrljax.hrl.guiding import SUBGOAL_DIRECTIONS
 from hrljax.hrl.rollout import Carry
 from hrljax.policy import Policy, load_policy
@@ -123,6 +123,25 @@ def test_cli_draws_a_row_per_member_and_prints_each_episode(run_dir, member_1, c
   assert not [f for f in os.listdir(run_dir) if ".tmp" in f]  # the temporary file is gone
 
 
+def test_cli_plays_the_fresh_pool_on_request(run_dir, member_1, tmp_path, capsys):
+  out = str(tmp_path / "fresh.png")
+  argv = [run_dir, "--member", "1", "--episodes", str(EPISODES), "--seed", str(KEY_SEED),
+          "--layouts", "fresh", "--out", out]
+  assert cli(paths.main, argv) == 0
+  lines = capsys.readouterr().out.splitlines()
+  keys = paths.reset_keys(member_1, KEY_SEED, EPISODES, "fresh")
+  eps = paths.play(member_1, keys, "fresh")
+  label = f"member 1 (seed {SEEDS[1]})"
+  assert lines == [paths.describe(label, e, ep, True) for e, ep in enumerate(eps)] + [out]
+  arena = member_1.config.env.arena
+  fresh, held_out = make_layouts(arena, "fresh"), make_layouts(arena, "eval")
+  rects = lambda pool, i: np.asarray(wall_rects(jax.tree.map(lambda x: x[i], pool), arena))
+  for ep in eps:  # drawn with the fresh pool's walls, which are not the held-out pool's
+    np.testing.assert_allclose(ep.walls, rects(fresh, ep.layout), atol=1e-6)
+    assert not np.allclose(ep.walls, rects(held_out, ep.layout))
+  assert len({ep.layout for ep in eps}) == EPISODES and os.path.getsize(out) > 20_000
+
+
 def test_default_out_names_the_member_of_a_population():
   assert paths.default_out("r", 0, 1) == os.path.join("r", "paths.png")
   assert paths.default_out("r", 2, 3) == os.path.join("r", "paths-member2.png")
@@ -170,6 +189,8 @@ def _error(argv, capsys) -> str:
 
 def test_bad_input_is_one_line_and_exit_2(run_dir, tmp_path, capsys):
   assert "is not a run directory" in _error([str(tmp_path)], capsys)
+  assert "unknown layout pool 'test'; valid pools: train, eval, fresh" in _error(
+      [run_dir, "--layouts", "test"], capsys)
   empty = tmp_path / "no-checkpoint"
   empty.mkdir()
   shutil.copy(os.path.join(run_dir, rundir.CONFIG_FILE), empty)
