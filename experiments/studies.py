@@ -193,6 +193,8 @@ def hl_navigation() -> Study:
   moved = tuple(_transfer(f"frozen-{name}", name, "ball", "damaged-ball", DAMAGED_BALL,
                           *FROZEN_FRESH) for name, _ in HL_SOURCES)
   scratch = _train("scratch", "damaged-ball", DAMAGED_BALL)
+  soft_scratch = _train("scratch-soft-k20-explore", "damaged-ball", DAMAGED_BALL,
+                        *dict(HL_SOURCES)["source-soft-k20-explore"])
   scripted = _train("scripted", "damaged-ball", DAMAGED_BALL, *SCRIPTED)
   return Study("hl-navigation",
                "Ball sources with the guiding reward paid per step's progress, with a falling "
@@ -200,11 +202,13 @@ def hl_navigation() -> Study:
                "subgoals), against today's default; each source's HL frozen over a fresh "
                "damaged-ball LL against the damaged ball from scratch, and the scripted HL "
                "that steers to the gaps over a fresh damaged-ball LL (the best a frozen HL "
-               "could do).",
-               (*sources, scratch, scripted, *moved),
+               "could do); the soft source's settings from scratch on the damaged ball (does "
+               "its transfer owe its speed to the HL or to the LL's settings?).",
+               (*sources, scratch, soft_scratch, scripted, *moved),
                (*(Comparison(a.name, "source") for a in sources[1:]),
                 Comparison("scripted", "scratch"),
-                *(Comparison(m.name, "scratch") for m in moved)), EVAL_10)
+                *(Comparison(m.name, "scratch") for m in moved),
+                Comparison("frozen-source-soft-k20-explore", soft_scratch.name)), EVAL_10)
 
 
 STUDIES = {s.name: s for s in (fig4_damaged_ball(), fig4_damaged_ant(), fig4_ball_to_ant(),

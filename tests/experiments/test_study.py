@@ -109,6 +109,9 @@ def test_every_study_resolves_through_the_real_parsers(tmp_path, monkeypatch, ar
     moved = nav[f"frozen-{name}"]  # the fresh LL keeps its source's reward form and discount
     assert (moved.body, moved.freeze_hl) == ("damaged-ball", True)
     assert (moved.guide_form, moved.ll_discount_mode) == form[name][:2]
+  # the soft transfer's same-settings control differs from it only in its HL's start
+  assert configio.differences(nav["scratch-soft-k20-explore"],
+                              nav["frozen-source-soft-k20-explore"]) == ["freeze_hl"]
   assert (nav["scripted"].agent, nav["scripted"].body) == ("hrl-scripted", "damaged-ball")
   ant = configs["transfer-ant-ll"]["scripted"]
   assert (ant.agent, ant.body, ant.total_steps) == (
