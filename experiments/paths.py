@@ -200,11 +200,10 @@ def reset_keys(policy: Policy, seed: int, n: int, layouts: str = "eval") -> jax.
   """(n,) reset keys, split from `seed`, whose episodes start on distinct layouts of the pool
   `layouts`; layouts repeat only once every layout is used or more keys would be needed."""
   candidates = jax.random.split(jax.random.PRNGKey(seed), CANDIDATE_KEYS * n)
-  drawn = player(policy.config, policy.action_size, layouts).layouts(candidates)
-  layouts = np.asarray(drawn)
-  _, first = np.unique(layouts, return_index=True)
+  drawn = np.asarray(player(policy.config, policy.action_size, layouts).layouts(candidates))
+  _, first = np.unique(drawn, return_index=True)
   first = np.sort(first)
-  rest = np.setdiff1d(np.arange(len(layouts)), first)
+  rest = np.setdiff1d(np.arange(len(drawn)), first)
   return candidates[np.concatenate([first, rest])[:n]]
 
 

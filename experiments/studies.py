@@ -140,6 +140,8 @@ SCRIPTED = ("--agent", "hrl-scripted")
 """The hand-written HL that steers to the next wall's gap (`hrljax.hrl.scripted`) over a fresh
 LL: what a frozen HL that navigates could give the new body at best."""
 
+SOFT_BOUNDARY = ("--ll-boundary-discount", "0.5")
+"""Block mode's discount across a subgoal boundary halved instead of cut."""
 FALL_REWARD = "-1.0"
 """The LL's reward on falling in `transfer-ant-ll`: about eight blocks' guiding reward of an ant
 walking at 0.5 m/s along its subgoal."""
@@ -160,8 +162,7 @@ def transfer_ant_ll() -> Study:
           _transfer("frozen-block-fall", "source-block", "ball", "ant", ANT_DESTINATION,
                     *FROZEN_FRESH, *BLOCK, "--ll-fall-reward", FALL_REWARD),
           _transfer("frozen-soft-fall", "source-block", "ball", "ant", ANT_DESTINATION,
-                    *FROZEN_FRESH, *BLOCK, "--ll-boundary-discount", "0.5", "--ll-fall-reward",
-                    FALL_REWARD))
+                    *FROZEN_FRESH, *BLOCK, *SOFT_BOUNDARY, "--ll-fall-reward", FALL_REWARD))
   return Study("transfer-ant-ll",
                "Ball -> ant with a frozen HL: the scripted HL that steers to the gaps (can the "
                "ant LL follow an HL that navigates, and does it beat scratch?); the default "
@@ -177,11 +178,13 @@ EXPLORE = ("--hl.entropy-cost", "0.05", "--hl.entropy-cost-final", "0.001")
 """The HL's entropy bonus falling from 0.05 after its warm-up to 0.001 at the run's end."""
 LONG_BLOCKS = ("--k", "20", "--blocks-per-rollout", "2")
 """Subgoals of 1 s (20 LL steps) instead of 0.5 s, the rollout kept at 40 steps per env."""
+SOFT_K20 = (*PROGRESS, *BLOCK, *SOFT_BOUNDARY, *EXPLORE, *LONG_BLOCKS)
+"""`hl-navigation`'s soft source: 1 s blocks, the boundary's discount halved, progress guide,
+falling HL entropy bonus."""
 HL_SOURCES = (("source", ()), ("source-progress", PROGRESS), ("source-explore", EXPLORE),
               ("source-block-explore", (*PROGRESS, *BLOCK, *EXPLORE)),
               ("source-block-k20-explore", (*PROGRESS, *BLOCK, *EXPLORE, *LONG_BLOCKS)),
-              ("source-soft-k20-explore", (*PROGRESS, *BLOCK, "--ll-boundary-discount", "0.5",
-                                           *EXPLORE, *LONG_BLOCKS)))
+              ("source-soft-k20-explore", SOFT_K20))
 """The ball sources of `hl-navigation`: today's default, then one change, three, four, or five
 (the last: the LL's discount across a subgoal boundary halved instead of cut)."""
 
@@ -193,8 +196,7 @@ def hl_navigation() -> Study:
   moved = tuple(_transfer(f"frozen-{name}", name, "ball", "damaged-ball", DAMAGED_BALL,
                           *FROZEN_FRESH) for name, _ in HL_SOURCES)
   scratch = _train("scratch", "damaged-ball", DAMAGED_BALL)
-  soft_scratch = _train("scratch-soft-k20-explore", "damaged-ball", DAMAGED_BALL,
-                        *dict(HL_SOURCES)["source-soft-k20-explore"])
+  soft_scratch = _train("scratch-soft-k20-explore", "damaged-ball", DAMAGED_BALL, *SOFT_K20)
   scripted = _train("scripted", "damaged-ball", DAMAGED_BALL, *SCRIPTED)
   return Study("hl-navigation",
                "Ball sources with the guiding reward paid per step's progress, with a falling "
