@@ -145,6 +145,15 @@ SOFT_BOUNDARY = ("--ll-boundary-discount", "0.5")
 FALL_REWARD = "-1.0"
 """The LL's reward on falling in `transfer-ant-ll`: about eight blocks' guiding reward of an ant
 walking at 0.5 m/s along its subgoal."""
+EXPLORE = ("--hl.entropy-cost", "0.05", "--hl.entropy-cost-final", "0.001")
+"""The HL's entropy bonus falling from 0.05 after its warm-up to 0.001 at the run's end."""
+LONG_BLOCKS = ("--k", "20", "--blocks-per-rollout", "2")
+"""Subgoals of 1 s (20 LL steps) instead of 0.5 s, the rollout kept at 40 steps per env."""
+SOFT_K20 = (*PROGRESS, *BLOCK, *SOFT_BOUNDARY, *EXPLORE, *LONG_BLOCKS)
+"""`hl-navigation`'s soft source: 1 s blocks, the boundary's discount halved, progress guide,
+falling HL entropy bonus."""
+SOFT_K20_ANT = ("--ll-fall-reward", FALL_REWARD)
+"""What the ant's LL adds to `SOFT_K20`: the cost of falling."""
 
 
 def transfer_ant_ll() -> Study:
@@ -163,6 +172,10 @@ def transfer_ant_ll() -> Study:
                     *FROZEN_FRESH, *BLOCK, "--ll-fall-reward", FALL_REWARD),
           _transfer("frozen-soft-fall", "source-block", "ball", "ant", ANT_DESTINATION,
                     *FROZEN_FRESH, *BLOCK, *SOFT_BOUNDARY, "--ll-fall-reward", FALL_REWARD))
+  soft = (_train("source-soft-k20", "ball", BALL, *SOFT_K20),
+          _transfer("frozen-soft-k20-fall", "source-soft-k20", "ball", "ant", ANT_DESTINATION,
+                    *FROZEN_FRESH, *SOFT_K20_ANT),
+          _train("scratch-soft-k20-fall", "ant", ANT_DESTINATION, *SOFT_K20, *SOFT_K20_ANT))
   return Study("transfer-ant-ll",
                "Ball -> ant with a frozen HL: the scripted HL that steers to the gaps (can the "
                "ant LL follow an HL that navigates, and does it beat scratch?); the default "
@@ -170,17 +183,14 @@ def transfer_ant_ll() -> Study:
                "guiding reward paid per step's progress; a block-mode source and LL "
                "(the measured lunge-and-fall); the same with falling costing the LL; and a "
                "soft boundary (gamma^L x 0.5 across subgoals) with that cost; each against "
-               "the ant from scratch.", arms,
-               tuple(Comparison(a.name, "scratch") for a in arms[3:]), EVAL_10)
+               "the ant from scratch. Then the HL of hl-navigation's soft 1 s source (the one "
+               "that navigates a fresh damaged-ball LL on the CPU) over a fresh ant LL that "
+               "pays for falling, against the ant from scratch with the same settings.",
+               (*arms, *soft),
+               (*(Comparison(a.name, "scratch") for a in (*arms[3:], *soft[1:])),
+                Comparison("frozen-soft-k20-fall", "scratch-soft-k20-fall")), EVAL_10)
 
 
-EXPLORE = ("--hl.entropy-cost", "0.05", "--hl.entropy-cost-final", "0.001")
-"""The HL's entropy bonus falling from 0.05 after its warm-up to 0.001 at the run's end."""
-LONG_BLOCKS = ("--k", "20", "--blocks-per-rollout", "2")
-"""Subgoals of 1 s (20 LL steps) instead of 0.5 s, the rollout kept at 40 steps per env."""
-SOFT_K20 = (*PROGRESS, *BLOCK, *SOFT_BOUNDARY, *EXPLORE, *LONG_BLOCKS)
-"""`hl-navigation`'s soft source: 1 s blocks, the boundary's discount halved, progress guide,
-falling HL entropy bonus."""
 HL_SOURCES = (("source", ()), ("source-progress", PROGRESS), ("source-explore", EXPLORE),
               ("source-block-explore", (*PROGRESS, *BLOCK, *EXPLORE)),
               ("source-block-k20-explore", (*PROGRESS, *BLOCK, *EXPLORE, *LONG_BLOCKS)),

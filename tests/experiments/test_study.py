@@ -118,6 +118,11 @@ def test_every_study_resolves_through_the_real_parsers(tmp_path, monkeypatch, ar
       "hrl-scripted", "ant", 60_000_000 if arena == "full" else 3_000_000)
   assert configs["transfer-ant-ll"]["frozen-progress"].guide_form == "progress"
   assert configs["transfer-ant-ll"]["frozen"].guide_form == "average"
+  soft = configs["transfer-ant-ll"]["frozen-soft-k20-fall"]  # the soft HL's k and discount
+  assert (soft.body, soft.k, soft.ll_boundary_discount, soft.ll_fall_reward) == (
+      "ant", 20, 0.5, -1.0)
+  assert configio.differences(configs["transfer-ant-ll"]["scratch-soft-k20-fall"],
+                              soft) == ["freeze_hl"]
 
 
 def test_tiny_flags_make_the_tiny_config(tmp_path):
