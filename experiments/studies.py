@@ -208,6 +208,9 @@ def hl_navigation() -> Study:
   scratch = _train("scratch", "damaged-ball", DAMAGED_BALL)
   soft_scratch = _train("scratch-soft-k20-explore", "damaged-ball", DAMAGED_BALL, *SOFT_K20)
   scripted = _train("scripted", "damaged-ball", DAMAGED_BALL, *SCRIPTED)
+  soft_finetune = _transfer("finetune-source-soft-k20-explore", "source-soft-k20-explore",
+                            "ball", "damaged-ball", DAMAGED_BALL, "--hl", "finetune", "--ll",
+                            "fresh")
   return Study("hl-navigation",
                "Ball sources with the guiding reward paid per step's progress, with a falling "
                "HL entropy bonus, and both with block-mode LL discounting (0.5 s or 1 s "
@@ -215,12 +218,15 @@ def hl_navigation() -> Study:
                "damaged-ball LL against the damaged ball from scratch, and the scripted HL "
                "that steers to the gaps over a fresh damaged-ball LL (the best a frozen HL "
                "could do); the soft source's settings from scratch on the damaged ball (does "
-               "its transfer owe its speed to the HL or to the LL's settings?).",
-               (*sources, scratch, soft_scratch, scripted, *moved),
+               "its transfer owe its speed to the HL or to the LL's settings?); and that "
+               "source's HL finetuned instead of frozen over a fresh damaged-ball LL.",
+               (*sources, scratch, soft_scratch, scripted, *moved, soft_finetune),
                (*(Comparison(a.name, "source") for a in sources[1:]),
                 Comparison("scripted", "scratch"),
                 *(Comparison(m.name, "scratch") for m in moved),
-                Comparison("frozen-source-soft-k20-explore", soft_scratch.name)), EVAL_10)
+                Comparison("frozen-source-soft-k20-explore", soft_scratch.name),
+                Comparison(soft_finetune.name, soft_scratch.name),
+                Comparison(soft_finetune.name, "frozen-source-soft-k20-explore")), EVAL_10)
 
 
 STUDIES = {s.name: s for s in (fig4_damaged_ball(), fig4_damaged_ant(), fig4_ball_to_ant(),

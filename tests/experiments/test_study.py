@@ -112,6 +112,8 @@ def test_every_study_resolves_through_the_real_parsers(tmp_path, monkeypatch, ar
   # the soft transfer's same-settings control differs from it only in its HL's start
   assert configio.differences(nav["scratch-soft-k20-explore"],
                               nav["frozen-source-soft-k20-explore"]) == ["freeze_hl"]
+  assert configio.differences(nav["finetune-source-soft-k20-explore"],
+                              nav["frozen-source-soft-k20-explore"]) == ["freeze_hl"]
   assert (nav["scripted"].agent, nav["scripted"].body) == ("hrl-scripted", "damaged-ball")
   ant = configs["transfer-ant-ll"]["scripted"]
   assert (ant.agent, ant.body, ant.total_steps) == (
