@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import datetime
-import importlib.metadata
 import os
 import sys
 import time
@@ -36,12 +35,9 @@ from hrljax.hrl.acting import make_actor
 from hrljax.hrl.config import TrainConfig
 from hrljax.hrl.population import Population
 from hrljax.hrl.trainer import make_train
-from hrljax.run import devices
+from hrljax.run import devices, host
 from hrljax.run.errors import UserError, check_writable_dir, parse_flags
 from hrljax.run.loop import member_keys
-
-_PACKAGES = ("jax", "jaxlib", "jax-cuda12-plugin", "jax-cuda13-plugin", "mujoco", "mujoco-mjx",
-             "brax", "flax", "optax")
 
 
 def train_config(cfg: BenchConfig, num_envs: int, members: int | None = None) -> TrainConfig:
@@ -212,16 +208,6 @@ def ll_size_note(cfg: TrainConfig, env: CorridorEnv) -> str:
   return f"policy {n_params(nets.policy):,} params, value {n_params(nets.value):,}"
 
 
-def _versions() -> dict[str, str]:
-  out = {}
-  for name in _PACKAGES:
-    try:
-      out[name] = importlib.metadata.version(name)
-    except importlib.metadata.PackageNotFoundError:
-      pass
-  return out
-
-
 def make_meta(cfg: BenchConfig, date: str) -> Meta:
   """Where and how this run measures."""
   tcfg = train_config(cfg, cfg.num_envs[0])
@@ -231,7 +217,7 @@ def make_meta(cfg: BenchConfig, date: str) -> Meta:
                            ll=dataclasses.asdict(tcfg.ll), net=dataclasses.asdict(tcfg.net)),
                 env=dataclasses.asdict(tcfg.env), n_substeps=tcfg.env.n_substeps)
   return Meta(date=date, backend=jax.default_backend(), device_kind=jax.devices()[0].device_kind,
-              device_count=jax.device_count(), versions=_versions(), body=cfg.body,
+              device_count=jax.device_count(), versions=host.versions(), body=cfg.body,
               config=config, notes=_notes(cfg, tcfg))
 
 

@@ -26,7 +26,6 @@ from __future__ import annotations
 import concurrent.futures
 import functools
 import hashlib
-import importlib.metadata
 import os
 import pickle
 import re
@@ -36,6 +35,8 @@ from typing import Any, Callable, Sequence
 
 import jax
 from jax import export
+
+from hrljax.run import host
 
 SUFFIX = ".hlo"
 PACKAGES = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "flax", "optax", "brax")
@@ -60,19 +61,13 @@ def code_digest() -> str:
   return h.hexdigest()
 
 
-def _version(package: str) -> str:
-  try:
-    return importlib.metadata.version(package)
-  except importlib.metadata.PackageNotFoundError:
-    return "-"
-
-
 @functools.cache
 def _environment() -> str:
   """What besides the config and arguments decides a trace and its executable."""
   device = jax.devices()[0]
   flags = ("jax_enable_x64", "jax_default_matmul_precision", "jax_numpy_dtype_promotion")
-  return repr((code_digest(), [(p, _version(p)) for p in PACKAGES], device.platform,
+  installed = host.versions(PACKAGES)
+  return repr((code_digest(), [(p, installed.get(p, "-")) for p in PACKAGES], device.platform,
                device.device_kind, jax.device_count(), os.environ.get("XLA_FLAGS", ""),
                [(f, getattr(jax.config, f, None)) for f in flags]))
 

@@ -34,7 +34,8 @@ from hrljax.hrl.agent import LevelParams
 from hrljax.hrl.config import TrainConfig
 from hrljax.hrl.population import Population
 from hrljax.hrl.trainer import Trainer, TrainState, make_train
-from hrljax.run import aot, cache, checkpoint, configio, devices, lock, metrics, plots, rundir
+from hrljax.run import (aot, cache, checkpoint, configio, devices, host, lock, metrics, plots,
+                        rundir)
 from hrljax.run.errors import RunFailed, UserError
 from hrljax.run.source import Source
 
@@ -202,7 +203,7 @@ def _summary(run_dir: str, cfg: TrainConfig, updates: int, wall: float, timed: i
           "seeds": list(cfg.member_seeds), "updates": updates,
           "complete": updates >= cfg.num_updates, "env_steps": updates * per_update,
           "population_env_steps": updates * per_update * cfg.population_size,
-          "device": jax.devices()[0].device_kind, "wall_seconds": wall,
+          "device": jax.devices()[0].device_kind, "host": host.describe(), "wall_seconds": wall,
           "train_steps_per_sec": rate,
           "population_steps_per_sec": rate * cfg.population_size if rate else None,
           "first_update_seconds": first_call, "compile": compiled_with,

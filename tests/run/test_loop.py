@@ -40,6 +40,7 @@ def test_run_directory_holds_everything(source_run):
   assert all(r["env_steps"] == 80 * r["update"] for r in records)
   summary = json.load(open(os.path.join(source_run, "summary.json")))
   assert summary["env_steps"] == 160 and summary["complete"]
+  assert summary["host"]["versions"]["jax"] == jax.__version__  # where it ran
   last = [r for r in records if r["kind"] == "eval"][-1]
   assert summary["final_eval"] == {k: v for k, v in last.items()
                                    if k not in ("kind", "update", "env_steps", "member")}
