@@ -106,8 +106,8 @@ class Actor:
   def decide(self, hl: LevelParams | None, obs: Obs, key: jax.Array,
              deterministic: bool = False) -> Decision:
     """One env's decision for the coming block: the HL's sample (its mode with
-    `deterministic`), the scripted HL's rule (log-probability 0), or a constant subgoal 0 for
-    a flat agent (`hl` None)."""
+    `deterministic`), the scripted HL's rule (log-probability and value 0: nothing trains
+    on them), or a constant subgoal 0 for a flat agent (`hl` None)."""
     hl_in = networks.hl_input(obs)
     zero = jnp.zeros(())
     if hl is None:
@@ -115,7 +115,7 @@ class Actor:
                       start_pos=obs.pos)
     if self.spec.hl_scripted:
       return Decision(subgoal=scripted.subgoal(obs.minimap, obs.pos, self.env), logp=zero,
-                      value=self.high.value(hl, hl_in), hl_in=hl_in, start_pos=obs.pos)
+                      value=zero, hl_in=hl_in, start_pos=obs.pos)
     subgoal, logp, value = self.high.act(hl, hl_in, key, deterministic)
     return Decision(subgoal=subgoal, logp=logp, value=value, hl_in=hl_in, start_pos=obs.pos)
 
