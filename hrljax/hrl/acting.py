@@ -115,7 +115,7 @@ class Actor:
                       start_pos=obs.pos)
     if self.spec.hl_scripted:
       return Decision(subgoal=scripted.subgoal(obs.minimap, obs.pos, self.env), logp=zero,
-                      value=zero, hl_in=hl_in, start_pos=obs.pos)
+                      value=self.hl_value(hl, obs), hl_in=hl_in, start_pos=obs.pos)
     subgoal, logp, value = self.high.act(hl, hl_in, key, deterministic)
     return Decision(subgoal=subgoal, logp=logp, value=value, hl_in=hl_in, start_pos=obs.pos)
 
@@ -131,7 +131,9 @@ class Actor:
     return LLAct(inp=inp, raw_action=raw, action=action, logp=logp, value=value)
 
   def hl_value(self, hl: LevelParams, obs: Obs) -> jax.Array:
-    """() b^H of one env's observation."""
+    """() b^H of one env's observation; 0 for the scripted HL (nothing trains on it)."""
+    if self.spec.hl_scripted:
+      return jnp.zeros(())
     return self.high.value(hl, networks.hl_input(obs))
 
   def ll_value(self, ll: LevelParams, obs: Obs, subgoal: jax.Array) -> jax.Array:

@@ -127,9 +127,9 @@ def test_the_hrl_scripted_agent_never_trains_its_hl(monkeypatch):
 @pytest.mark.slow
 def test_the_hrl_scripted_agent_decides_by_the_rule():
   """The actor's decision (what the rollout vmaps) in 16 start states is the rule's subgoal of
-  its own HL input, with log-probability and value 0, sampled or greedy; the rule is not
-  constant over them; `Actor.act` (the path of `load_policy` and rendering) picks the same
-  subgoal."""
+  its own HL input, with log-probability and value 0, sampled or greedy (the value the rollout
+  bootstraps from, `Actor.hl_value`, is 0 too); the rule is not constant over them;
+  `Actor.act` (the path of `load_policy` and rendering) picks the same subgoal."""
   cfg = tiny_config(agent="hrl-scripted")
   trainer = make_train(cfg)
   actor, env = trainer.actor, trainer.rollout.env
@@ -144,6 +144,7 @@ def test_the_hrl_scripted_agent_decides_by_the_rule():
     np.testing.assert_array_equal(np.asarray(d.subgoal), rule)
     np.testing.assert_array_equal(np.asarray(d.logp), 0.0)
     np.testing.assert_array_equal(np.asarray(d.value), 0.0)
+  np.testing.assert_array_equal(np.asarray(jax.vmap(lambda o: actor.hl_value(hl, o))(obs)), 0.0)
   obs0 = jax.tree.map(lambda x: x[0], obs)
   _, clock = jax.jit(actor.act)(hl, ll, obs0, BlockClock.start(), jax.random.PRNGKey(3))
   assert int(clock.subgoal) == rule[0]
