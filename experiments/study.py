@@ -21,9 +21,10 @@ default, split evenly between them: give two studies run side by side 0.45 each)
 
 After every call the report is written to `--out` (default `ROOT/NAME/report`): `table.md` and
 `table.json` (per arm: steps to 50% and 90% held-out success and final success and return, as
-mean and range over members; per comparison: each seed's steps to 50% against its baseline's;
-per seed: every arm) and `curves.png` (held-out success, members' mean and range, one panel
-per body). `--pack OUT` also writes `NAME-runs.tgz` (every run without checkpoints and
+mean and range over members, and what the walkers and HLs do at the last evaluation: x reached,
+episode length, guiding reward per block, the HL's subgoal entropy and non-east share; per
+comparison: each seed's steps to 50% against its baseline's; per seed: every arm) and
+`curves.png` (held-out success and x reached, members' mean and range, a column per body). `--pack OUT` also writes `NAME-runs.tgz` (every run without checkpoints and
 TensorBoard files, and the logs) and `NAME-sources.tgz` (the arms other arms transfer from,
 with their newest checkpoint) to OUT, each split into `.partN` files under `PACK_LIMIT` bytes
 when larger. `--unpack` restores such archives under ROOT (runs already there are kept), so a
@@ -557,9 +558,11 @@ def _final_line(tasks: tuple[Task, ...], outcome: dict[str, str], log) -> None:
     log(f"all {len(tasks)} arms complete")
 
 
-def _band(records: list[dict], size: int) -> dict[str, list]:
-  """Held-out success at the evaluation steps every member has: mean, min and max."""
-  per = [{r["env_steps"]: r["success"] for r in metrics.evals(records, i)} for i in range(size)]
+def _band(records: list[dict], size: int, field: str = "success") -> dict[str, list]:
+  """A held-out evaluation field at the evaluation steps every member has recorded it: mean,
+  min and max."""
+  per = [{r["env_steps"]: r[field] for r in metrics.evals(records, i) if field in r}
+         for i in range(size)]
   steps = sorted(set.intersection(*(set(p) for p in per))) if per else []
   table = np.array([[p[s] for s in steps] for p in per]).reshape(len(per), len(steps))
   pick = lambda f: f(table, axis=0).tolist() if steps else []
@@ -580,7 +583,8 @@ def arm_report(task: Task) -> dict:
   out.update({"body": cfg.body, "agent": cfg.agent, "seeds": list(cfg.member_seeds),
               "env_steps": max((r["env_steps"] for r in records), default=0),
               "device": summary.get("device"), "members": rows,
-              "aggregate": metrics.aggregate(rows), "curve": _band(records, len(rows))})
+              "aggregate": metrics.aggregate(rows), "curve": _band(records, len(rows)),
+              "x_curve": _band(records, len(rows), "x_reached")})
   return out
 
 
@@ -646,6 +650,20 @@ def _arm_row(name: str, r: dict) -> str:
           f"{_spread(agg['final_rule_agreement'], lambda x: f'{x:.2f}')} |")
 
 
+BEHAVIOUR = (("x_reached", "x reached (m)", lambda x: f"{x:.1f}"),
+             ("length", "episode length (steps)", lambda x: f"{x:.0f}"),
+             ("guide_per_block", "guiding reward per block", lambda x: f"{x:.2f}"),
+             ("subgoal_entropy", "HL subgoal entropy (nats)", lambda x: f"{x:.2f}"),
+             ("non_east_share", "HL non-east share", _pct))
+"""The behaviour table's columns: (`metrics.AGGREGATED` field, heading, format)."""
+
+
+def _behaviour_row(name: str, r: dict) -> str:
+  agg = r.get("aggregate")
+  cells = [_spread(agg[f"final_{k}"], fmt) if agg else "-" for k, _, fmt in BEHAVIOUR]
+  return f"| {name} | {' | '.join(cells)} |"
+
+
 def _comparison_rows(c: dict) -> list[str]:
   rows = []
   for r in c["per_seed"]:
@@ -687,6 +705,15 @@ def markdown(data: dict) -> str:
            "| steps to 90% | final success | final return | HL rule agreement |",
            "|---|---|---|---|---|---:|---|---|---|---|---|",
            *(_arm_row(name, r) for name, r in data["arms"].items())]
+  lines += ["", "### What the walkers and the HLs do, at the last evaluation", "",
+            "Mean [min, max] over members: the furthest x of a held-out episode (start 0, "
+            "goal at the arena's end), its length (it ends at the time limit, on success or "
+            "on a fall), the guiding reward per block in the run's own form, and the greedy "
+            "HL's choices over the episodes' blocks (uniform: 2.08 nats; non-east: none of "
+            "south-east, east, north-east).", "",
+            f"| arm | {' | '.join(h for _, h, _ in BEHAVIOUR)} |",
+            "|---|" + "---|" * len(BEHAVIOUR),
+            *(_behaviour_row(name, r) for name, r in data["arms"].items())]
   if data["comparisons"]:
     lines += ["", "### Comparisons: steps to 50% held-out success, seed by seed", "",
               "| arm | baseline | seed | arm's steps | baseline's steps | ratio | <= 0.5x |",
@@ -697,25 +724,37 @@ def markdown(data: dict) -> str:
   return "\n".join(lines) + "\n"
 
 
+CURVE_ROWS = (("curve", 100.0, "held-out success (%)", (-2, 102)),
+              ("x_curve", 1.0, "held-out x reached (m)", None))
+"""The plot's rows: (arm report key, scale, y label, y limits)."""
+
+
+def _plot_bands(ax, data: dict, body: str, key: str, scale: float) -> None:
+  """Each arm of `body`: the member mean of one band (`_band`) and its min-max shade."""
+  for name, r in data["arms"].items():
+    band = r.get(key)
+    if r.get("body") != body or not band or not band["steps"]:
+      continue
+    line, = ax.plot(band["steps"], scale * np.array(band["mean"]), "o-", ms=2, label=name)
+    ax.fill_between(band["steps"], scale * np.array(band["min"]), scale * np.array(band["max"]),
+                    color=line.get_color(), alpha=0.15)
+
+
 def plot_curves(data: dict, path: str) -> None:
-  """Held-out success against env steps, each arm's member mean with its min-max band, one
-  panel per body."""
+  """Held-out success and x reached against env steps, each arm's member mean with its
+  min-max band: a column per body."""
   bodies = list(dict.fromkeys(r["body"] for r in data["arms"].values() if "body" in r))
-  fig, axes = plt.subplots(1, max(len(bodies), 1), figsize=(6 * max(len(bodies), 1), 4.5),
-                           squeeze=False)
-  for ax, body in zip(axes[0], bodies):
-    for name, r in data["arms"].items():
-      band = r.get("curve")
-      if r.get("body") != body or not band or not band["steps"]:
-        continue
-      line, = ax.plot(band["steps"], 100 * np.array(band["mean"]), "o-", ms=2, label=name)
-      ax.fill_between(band["steps"], 100 * np.array(band["min"]), 100 * np.array(band["max"]),
-                      color=line.get_color(), alpha=0.15)
-    ax.set(title=body, xlabel="env steps per member", ylim=(-2, 102),
-           ylabel="held-out success (%): mean, min-max band")
-    ax.grid(alpha=0.3)
-    if ax.get_legend_handles_labels()[0]:
-      ax.legend(fontsize=8)
+  cols = max(len(bodies), 1)
+  fig, axes = plt.subplots(len(CURVE_ROWS), cols, figsize=(6 * cols, 8.5), squeeze=False)
+  for row, (key, scale, label, ylim) in zip(axes, CURVE_ROWS):
+    for ax, body in zip(row, bodies):
+      _plot_bands(ax, data, body, key, scale)
+      ax.set(title=body, xlabel="env steps per member", ylabel=f"{label}: mean, min-max band")
+      if ylim:
+        ax.set_ylim(*ylim)
+      ax.grid(alpha=0.3)
+      if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8)
   if not bodies:
     axes[0][0].text(0.5, 0.5, "no runs yet", ha="center", va="center")
   fig.suptitle(f"{data['study']} ({data['arena']} arena, seeds "

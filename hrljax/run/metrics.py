@@ -73,14 +73,18 @@ def first_reaching(records: list[dict], level: float) -> int | None:
   return next((r["env_steps"] for r in records if r["success"] >= level), None)
 
 
-FINAL_FIELDS = ("return", "success", "length", "rule_agreement")
-"""What a member summary keeps of its last evaluation (`rule_agreement`: HL runs since it was
-recorded)."""
+FINAL_FIELDS = ("return", "success", "length", "x_reached", "guide_per_block",
+                "subgoal_entropy", "non_east_share", "rule_agreement")
+"""What a member summary keeps of its last evaluation: each field its record has (the HL's
+subgoal entropy, non-east share and rule agreement: HL runs since each was recorded)."""
+AGGREGATED = ("success", "return", "length", "x_reached", "guide_per_block", "subgoal_entropy",
+              "non_east_share", "rule_agreement")
+"""The last evaluation's fields `aggregate` gives over members, each as `final_<field>`."""
 
 
 def member_summaries(records: list[dict], seeds: tuple[int, ...]) -> list[dict[str, Any]]:
   """Per member: its seed, the first env steps at each of `LEVELS` and its last evaluation
-  (return, success, length and, for an HL, its `rule_agreement`)."""
+  (`FINAL_FIELDS`, those its record has)."""
   out = []
   for i, seed in enumerate(seeds):
     ev = evals(records, i)
@@ -100,11 +104,11 @@ def _stats(values: list[float]) -> dict[str, float | None]:
 
 
 def aggregate(rows: list[dict[str, Any]]) -> dict[str, Any]:
-  """Mean, std, min and max over members of the final success, return and HL rule agreement
+  """Mean, std, min and max over members of each of the last evaluation's `AGGREGATED` fields
   (over the members that recorded it) and of the first env steps at each of `LEVELS` (over the
   members that reached it; `reached` counts them)."""
   out = {"members": len(rows)}
-  for name in ("success", "return", "rule_agreement"):
+  for name in AGGREGATED:
     out[f"final_{name}"] = _stats([r["final_eval"][name] for r in rows
                                    if name in r["final_eval"]])
   for lv in LEVELS:

@@ -385,7 +385,8 @@ def _fake_run(root, name, body, seeds, success, source=None, complete=True):
     for i, member in enumerate(success):
       for u, (s, x) in enumerate(zip(STEPS, member)):
         f.write(json.dumps({"kind": "eval", "update": u, "env_steps": s, "member": i,
-                            "success": x, "return": 100 * x, "length": 10}) + "\n")
+                            "success": x, "return": 100 * x, "length": 10,
+                            "x_reached": 18 * x}) + "\n")
   with open(os.path.join(d, "summary.json"), "w") as f:
     json.dump({"complete": complete, "env_steps": STEPS[-1], "seeds": list(seeds),
                "device": "cpu"}, f)
@@ -416,6 +417,8 @@ def test_report_of_hand_written_runs(tmp_path):
   assert moved["final_rule_agreement"]["mean"] is None  # runs from before it was recorded
   assert data["arms"]["moved"]["curve"] == {"steps": list(STEPS), "mean": [0, 0.25, 0.75, 0.5],
                                             "min": [0, 0, 0.5, 0.25], "max": [0, 0.5, 1, 0.75]}
+  assert data["arms"]["moved"]["x_curve"]["mean"] == pytest.approx([0, 4.5, 13.5, 9.0])
+  assert moved["final_x_reached"] == {"mean": 9.0, "std": 4.5, "min": 4.5, "max": 13.5}
   assert data["arms"]["late"] == {"entry": "train", "source": None, "status": "not started",
                                   "target_steps": 400_000}
   (c,) = data["comparisons"]
@@ -434,6 +437,8 @@ def test_report_of_hand_written_runs(tmp_path):
   assert "| moved | scratch | 0 | 100k | never | - | yes |" in text
   assert "| **moved** | **scratch** | all | | | | **1 of 2 seeds** |" in text
   assert "| 1 | 200k / 100% | 300k / 50% | 200k / 25% | - |" in text
+  assert "| moved | 9.0 [4.5, 13.5] | 10 [10, 10] | - | - | - |" in text  # HL fields unrecorded
+  assert "| late | - | - | - | - | - |" in text
   assert os.path.getsize(tmp_path / "out" / "curves.png") > 10_000
 
 
@@ -528,6 +533,10 @@ def _check_report(tmp_path, source: str, moved: str) -> None:
   assert rule["mean"] == pytest.approx(np.mean([r["rule_agreement"] for r in last]))
   assert (f"| {ret['mean']:.1f} [{ret['min']:.1f}, {ret['max']:.1f}] | "
           f"{rule['mean']:.2f} [{rule['min']:.2f}, {rule['max']:.2f}] |") in text
+  ent = agg["final_subgoal_entropy"]
+  assert ent["max"] == pytest.approx(max(r["subgoal_entropy"] for r in last))
+  assert agg["final_x_reached"]["min"] == pytest.approx(min(r["x_reached"] for r in last))
+  assert f"| {ent['mean']:.2f} [{ent['min']:.2f}, {ent['max']:.2f}] |" in text
 
 
 def _check_pack(pack, source: str) -> None:

@@ -146,6 +146,9 @@ def test_population_run_directory(population_source):
   assert agg["mean"] == pytest.approx(np.mean([r["return"] for r in finals]))
   assert agg["min"] == min(r["return"] for r in finals)
   assert summary["final_eval"]["return"] == pytest.approx(agg["mean"])
+  x = summary["aggregate"]["final_x_reached"]
+  assert x["max"] == max(r["x_reached"] for r in finals)
+  assert x["mean"] == pytest.approx(np.mean([r["x_reached"] for r in finals]))
 
 
 def test_load_policy_member(population_source):
