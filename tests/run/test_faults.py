@@ -384,10 +384,12 @@ def test_a_lock_or_config_left_half_written_does_not_block_a_new_run(tmp_path, n
 
 def test_a_second_signal_interrupts_at_once():
   """The first SIGTERM or SIGINT is noted for the update boundary; a second one (an impatient
-  Ctrl-C) interrupts at once, as KeyboardInterrupt (exit status 130 through `cli`)."""
+  Ctrl-C) interrupts at once, as KeyboardInterrupt (exit status 130 through `cli`); the
+  handlers before (SIGINT's is SIG_IGN in a job a shell put in the background) come back."""
+  before = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT)}
   with loop._StopOnSignals() as stop:
     os.kill(os.getpid(), signal.SIGTERM)
     assert stop.by == "SIGTERM"
     with pytest.raises(KeyboardInterrupt):
       os.kill(os.getpid(), signal.SIGINT)
-  assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+  assert {s: signal.getsignal(s) for s in before} == before
