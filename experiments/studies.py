@@ -154,6 +154,9 @@ SOFT_K20 = (*PROGRESS, *BLOCK, *SOFT_BOUNDARY, *EXPLORE, *LONG_BLOCKS)
 falling HL entropy bonus."""
 SOFT_K20_ANT = ("--ll-fall-reward", FALL_REWARD)
 """What the ant's LL adds to `SOFT_K20`: the cost of falling."""
+SCRIPTED_SOFT_K20 = (*PROGRESS, *BLOCK, *SOFT_BOUNDARY, *LONG_BLOCKS)
+"""`SOFT_K20`'s LL settings without its HL entropy schedule, for the scripted HL (it has none
+to train)."""
 
 
 def transfer_ant_ll() -> Study:
@@ -175,7 +178,9 @@ def transfer_ant_ll() -> Study:
   soft = (_train("source-soft-k20", "ball", BALL, *SOFT_K20),
           _transfer("frozen-soft-k20-fall", "source-soft-k20", "ball", "ant", ANT_DESTINATION,
                     *FROZEN_FRESH, *SOFT_K20_ANT),
-          _train("scratch-soft-k20-fall", "ant", ANT_DESTINATION, *SOFT_K20, *SOFT_K20_ANT))
+          _train("scratch-soft-k20-fall", "ant", ANT_DESTINATION, *SOFT_K20, *SOFT_K20_ANT),
+          _train("scripted-soft-k20-fall", "ant", ANT_DESTINATION, *SCRIPTED, *SCRIPTED_SOFT_K20,
+                 *SOFT_K20_ANT))
   return Study("transfer-ant-ll",
                "Ball -> ant with a frozen HL: the scripted HL that steers to the gaps (can the "
                "ant LL follow an HL that navigates, and does it beat scratch?); the default "
@@ -185,10 +190,12 @@ def transfer_ant_ll() -> Study:
                "soft boundary (gamma^L x 0.5 across subgoals) with that cost; each against "
                "the ant from scratch. Then the HL of hl-navigation's soft 1 s source (the one "
                "that navigates a fresh damaged-ball LL on the CPU) over a fresh ant LL that "
-               "pays for falling, against the ant from scratch with the same settings.",
+               "pays for falling, against the ant from scratch with the same settings, and the "
+               "scripted HL over an ant LL with those settings.",
                (*arms, *soft),
                (*(Comparison(a.name, "scratch") for a in (*arms[3:], *soft[1:])),
-                Comparison("frozen-soft-k20-fall", "scratch-soft-k20-fall")), EVAL_10)
+                Comparison("frozen-soft-k20-fall", "scratch-soft-k20-fall"),
+                Comparison("scripted-soft-k20-fall", "scratch-soft-k20-fall")), EVAL_10)
 
 
 HL_SOURCES = (("source", ()), ("source-progress", PROGRESS), ("source-explore", EXPLORE),

@@ -125,6 +125,10 @@ def test_every_study_resolves_through_the_real_parsers(tmp_path, monkeypatch, ar
       "ant", 20, 0.5, -1.0)
   assert configio.differences(configs["transfer-ant-ll"]["scratch-soft-k20-fall"],
                               soft) == ["freeze_hl"]
+  # the scripted HL over the same ant LL: no HL entropy schedule, as it trains no HL
+  assert configio.differences(configs["transfer-ant-ll"]["scripted-soft-k20-fall"],
+                              configs["transfer-ant-ll"]["scratch-soft-k20-fall"]) == [
+                                  "agent", "hl.entropy_cost", "hl.entropy_cost_final"]
 
 
 def test_tiny_flags_make_the_tiny_config(tmp_path):
