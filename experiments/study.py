@@ -655,7 +655,7 @@ BEHAVIOUR = (("x_reached", "x reached (m)", lambda x: f"{x:.1f}"),
              ("guide_per_block", "guiding reward per block", lambda x: f"{x:.2f}"),
              ("subgoal_entropy", "HL subgoal entropy (nats)", lambda x: f"{x:.2f}"),
              ("non_east_share", "HL non-east share", _pct))
-"""The behaviour table's columns: (`metrics.AGGREGATED` field, heading, format)."""
+"""The behaviour table's columns: (`metrics.FINAL_FIELDS` field, heading, format)."""
 
 
 def _behaviour_row(name: str, r: dict) -> str:

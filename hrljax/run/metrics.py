@@ -76,10 +76,8 @@ def first_reaching(records: list[dict], level: float) -> int | None:
 FINAL_FIELDS = ("return", "success", "length", "x_reached", "guide_per_block",
                 "subgoal_entropy", "non_east_share", "rule_agreement")
 """What a member summary keeps of its last evaluation: each field its record has (the HL's
-subgoal entropy, non-east share and rule agreement: HL runs since each was recorded)."""
-AGGREGATED = ("success", "return", "length", "x_reached", "guide_per_block", "subgoal_entropy",
-              "non_east_share", "rule_agreement")
-"""The last evaluation's fields `aggregate` gives over members, each as `final_<field>`."""
+subgoal entropy, non-east share and rule agreement: HL runs since each was recorded);
+`aggregate` gives each over members as `final_<field>`."""
 
 
 def member_summaries(records: list[dict], seeds: tuple[int, ...]) -> list[dict[str, Any]]:
@@ -104,11 +102,11 @@ def _stats(values: list[float]) -> dict[str, float | None]:
 
 
 def aggregate(rows: list[dict[str, Any]]) -> dict[str, Any]:
-  """Mean, std, min and max over members of each of the last evaluation's `AGGREGATED` fields
+  """Mean, std, min and max over members of each of the last evaluation's `FINAL_FIELDS`
   (over the members that recorded it) and of the first env steps at each of `LEVELS` (over the
   members that reached it; `reached` counts them)."""
   out = {"members": len(rows)}
-  for name in AGGREGATED:
+  for name in FINAL_FIELDS:
     out[f"final_{name}"] = _stats([r["final_eval"][name] for r in rows
                                    if name in r["final_eval"]])
   for lv in LEVELS:
