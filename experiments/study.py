@@ -24,10 +24,10 @@ After every call the report is written to `--out` (default `ROOT/NAME/report`): 
 mean and range over members, and what the walkers and HLs do at the last evaluation: x reached,
 episode length, guiding reward per block, the HL's subgoal entropy and non-east share; per
 comparison: each seed's steps to 50% against its baseline's; per seed: every arm) and
-`curves.png` (held-out success and x reached, members' mean and range, a column per body). `--pack OUT` also writes `NAME-runs.tgz` (every run without checkpoints and
-TensorBoard files, and the logs) and `NAME-sources.tgz` (the arms other arms transfer from,
-with their newest checkpoint) to OUT, each split into `.partN` files under `PACK_LIMIT` bytes
-when larger. `--unpack` restores such archives under ROOT (runs already there are kept), so a
+`curves.png` (held-out success and x reached, members' mean and range, a column per body).
+`--pack OUT` also writes `NAME-runs.tgz` (every run without checkpoints and TensorBoard files,
+and the logs) and `NAME-sources.tgz` (the arms other arms transfer from, with their newest
+checkpoint) to OUT, each split into `.partN` files under `PACK_LIMIT` bytes when larger. `--unpack` restores such archives under ROOT (runs already there are kept), so a
 later call on a fresh machine resumes and transfers from them.
 """
 
