@@ -135,6 +135,8 @@ PROGRESS = ("--guide-form", "progress")
 """The guiding reward paid per step for that step's own progress along the subgoal."""
 FROZEN_FRESH = ("--hl", "frozen", "--ll", "fresh")
 """A transfer's modes: the source's HL frozen, a fresh LL."""
+FINETUNE_FRESH = ("--hl", "finetune", "--ll", "fresh")
+"""A transfer's modes: the source's HL trained on, a fresh LL."""
 
 SCRIPTED = ("--agent", "hrl-scripted")
 """The hand-written HL that steers to the next wall's gap (`hrljax.hrl.scripted`) over a fresh
@@ -216,8 +218,7 @@ def hl_navigation() -> Study:
   soft_scratch = _train("scratch-soft-k20-explore", "damaged-ball", DAMAGED_BALL, *SOFT_K20)
   scripted = _train("scripted", "damaged-ball", DAMAGED_BALL, *SCRIPTED)
   soft_finetune = _transfer("finetune-source-soft-k20-explore", "source-soft-k20-explore",
-                            "ball", "damaged-ball", DAMAGED_BALL, "--hl", "finetune", "--ll",
-                            "fresh")
+                            "ball", "damaged-ball", DAMAGED_BALL, *FINETUNE_FRESH)
   return Study("hl-navigation",
                "Ball sources with the guiding reward paid per step's progress, with a falling "
                "HL entropy bonus, and both with block-mode LL discounting (0.5 s or 1 s "
