@@ -49,7 +49,7 @@ class EnvInfo:
     rng: the env's own key, split at every reset.
     layout: () int32 index of the episode's layout in the env's pool.
     step: () int32 env steps taken in the episode.
-    terminated: () bool, the episode ended by falling, flipping or success.
+    terminated: () bool, the episode ended by falling, flipping, leaping (the Ant) or success.
     truncated: () bool, the episode hit the time limit without terminating.
     success: () bool, the walker crossed the goal line at the corridor's end.
     unstable: () bool, the last step's physics went non-finite: the state is the last finite
@@ -414,10 +414,13 @@ class CorridorEnv:
     return mocap_pos.at[self._proxy_mocap].set(centres[nearest])
 
   def _fallen(self, pose: RootPose) -> jax.Array:
-    """Whether the torso touched the ground or flipped over: () bool."""
+    """Whether the torso touched the ground, flipped over or leapt above the walker's height
+    bound: () bool."""
     fallen = jnp.zeros((), bool)
     if self.walker.min_torso_height is not None:
       fallen |= pose.pos[2] < self.walker.min_torso_height
+    if self.walker.max_torso_height is not None:
+      fallen |= pose.pos[2] > self.walker.max_torso_height
     if self.walker.terminate_on_flip:
       fallen |= pose.up_z < 0.0
     return fallen

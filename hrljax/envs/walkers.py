@@ -40,6 +40,7 @@ class Walker:
     init_height: z of the torso at reset, metres.
     free_root: whether the torso has a free joint (else slide x/y/z and a yaw hinge).
     min_torso_height: the episode terminates when the torso's z drops below this (None: never).
+    max_torso_height: the episode terminates when the torso's z rises above this (None: never).
     terminate_on_flip: the episode terminates when the torso's up axis points downwards.
     angle_joints: joints whose angles enter the proprioception.
     velocity_joints: joints whose velocities enter the proprioception.
@@ -53,6 +54,7 @@ class Walker:
   init_height: float
   free_root: bool
   min_torso_height: float | None
+  max_torso_height: float | None
   terminate_on_flip: bool
   angle_joints: tuple[str, ...]
   velocity_joints: tuple[str, ...]
@@ -118,9 +120,15 @@ def ball(damaged: bool = False) -> Walker:
   return Walker(
       name="damaged-ball" if damaged else "ball", torso_xml=torso, actuator_xml=actuators,
       sensor_xml=sensors, init_height=r, free_root=False, min_torso_height=None,
-      terminate_on_flip=False, angle_joints=(), velocity_joints=("roll", "steer"),
+      max_torso_height=None, terminate_on_flip=False, angle_joints=(), velocity_joints=("roll", "steer"),
       action_size=2)
 
+
+ANT_MAX_TORSO_HEIGHT = 1.0
+"""z above which the Ant's torso ends the episode, metres, as in Gym's and Brax's Ant (the top of
+their healthy z range). Its motors can throw it several metres up: without the bound it learns
+to leap over the 1 m walls instead of going round them (measured on the CPU at 4M env steps:
+the torso above 1 m in 12-16 of 16 held-out episodes per member, up to 6.3 m)."""
 
 _ANT_STAND = 0.9
 """Ankle angle below horizontal at joint angle 0, radians: the Ant stands at qpos0."""
@@ -194,8 +202,9 @@ def ant(kept_legs: tuple[str, ...] = LEG_NAMES, name: str = "ant") -> Walker:
   joints = tuple(f"{kind}_{leg}" for leg in kept for kind in ("hip", "ankle"))
   return Walker(
       name=name, torso_xml=torso, actuator_xml=actuators, sensor_xml=sensors, init_height=0.6,
-      free_root=True, min_torso_height=0.27, terminate_on_flip=True, angle_joints=joints,
-      velocity_joints=joints, action_size=len(joints))
+      free_root=True, min_torso_height=0.27, max_torso_height=ANT_MAX_TORSO_HEIGHT,
+      terminate_on_flip=True, angle_joints=joints, velocity_joints=joints,
+      action_size=len(joints))
 
 
 WALKERS = {

@@ -264,6 +264,28 @@ def test_ant_low_torso_is_fallen(bodies):
   assert bool(env._fallen(env.root_pose(qpos)))
 
 
+@pytest.mark.bodies("ant")
+def test_ant_leap_above_the_walls_terminates(bodies):
+  """An upright Ant lifted to 1.3 m (above `max_torso_height`, 1 m, and above the 1 m walls)
+  terminates on the next step without success, like a fall; one at 0.95 m does not. Its torso
+  at the bound still reaches below the walls' top, so it cannot clear a wall without ending."""
+  jitted = bodies.jitted("ant")
+  env = jitted.env
+  assert env.walker.max_torso_height == 1.0
+  torso_radius = float(env.mj_model.geom_size[env.mj_model.geom("torso_geom").id, 0])
+  assert env.walker.max_torso_height - torso_radius < env.cfg.arena.wall_height
+  state = _editable(bodies.rollout("ant").at(5))
+  state.data.qpos[1, 2] = 1.3
+  state.data.qpos[2, 2] = 0.95
+  state.data.qvel[1:3] = 0.0
+  one = to_numpy(jitted.step(state, np.zeros((N_ENVS, 8), np.float32)))
+  np.testing.assert_array_equal(one.info.terminated, [False, True, False, False])
+  assert not one.info.success[1] and not one.info.truncated[1]
+  qpos = bodies.rollout("ant").at(0).data.qpos[0].copy()
+  qpos[2] = env.walker.max_torso_height + 0.01
+  assert bool(env._fallen(env.root_pose(qpos)))
+
+
 @pytest.mark.bodies("ball")
 def test_step_equals_advance_then_reset_done(bodies):
   """`step` (which observes once, of the data it keeps) agrees with `reset_done(advance(.))`
