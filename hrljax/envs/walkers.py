@@ -120,8 +120,8 @@ def ball(damaged: bool = False) -> Walker:
   return Walker(
       name="damaged-ball" if damaged else "ball", torso_xml=torso, actuator_xml=actuators,
       sensor_xml=sensors, init_height=r, free_root=False, min_torso_height=None,
-      max_torso_height=None, terminate_on_flip=False, angle_joints=(), velocity_joints=("roll", "steer"),
-      action_size=2)
+      max_torso_height=None, terminate_on_flip=False, angle_joints=(),
+      velocity_joints=("roll", "steer"), action_size=2)
 
 
 ANT_MAX_TORSO_HEIGHT = 1.0
