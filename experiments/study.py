@@ -27,8 +27,9 @@ comparison: each seed's steps to 50% against its baseline's; per seed: every arm
 `curves.png` (held-out success and x reached, members' mean and range, a column per body).
 `--pack OUT` also writes `NAME-runs.tgz` (every run without checkpoints and TensorBoard files,
 and the logs) and `NAME-sources.tgz` (the arms other arms transfer from, with their newest
-checkpoint) to OUT, each split into `.partN` files under `PACK_LIMIT` bytes when larger. `--unpack` restores such archives under ROOT (runs already there are kept), so a
-later call on a fresh machine resumes and transfers from them.
+checkpoint) to OUT, each split into `.partN` files under `PACK_LIMIT` bytes when larger.
+`--unpack` restores such archives under ROOT (runs already there are kept), so a later call on a
+fresh machine resumes and transfers from them.
 """
 
 from __future__ import annotations
