@@ -4,10 +4,10 @@
 
 (from the repository root, with `runs/studies-cpu-ant/transfer-ant-ll/ARM` present). Greedy at
 both levels, the same reset keys as `experiments.paths --episodes 16`. Per member: episodes
-whose torso rose above 1 m (the walls' top), the median and largest peak height, and episodes
-that crossed a jutting wall's x with the torso above 1 m, i.e. over the wall. Run at commit
-f67536d, before the Ant's episode ended above 1 m (`walkers.ANT_MAX_TORSO_HEIGHT`); at later
-commits such an episode ends on the step the torso passes 1 m, so the last count is 0.
+whose torso rose above the walls' top (`wall_height`, 1 m), the median and largest peak height,
+and episodes that crossed a jutting wall's x with the torso above the top, i.e. over the wall.
+Run at commit f67536d, before the Ant's episode ended above 1 m (`walkers.ANT_MAX_TORSO_HEIGHT`);
+at later commits such an episode ends on the step the torso passes 1 m, so the last count is 0.
 """
 
 import sys
@@ -21,13 +21,13 @@ from hrljax.policy import load_policy
 
 RUNS = "runs/studies-cpu-ant/transfer-ant-ll/"
 EPISODES = 16
-WALL_TOP = 1.0
 
 
 def check(arm: str, member: int) -> str:
   """One member's line: peak torso heights and crossings over a wall."""
   policy = load_policy(RUNS + arm, member=member)
   cfg = policy.config
+  top = cfg.env.arena.wall_height
   keys = paths.reset_keys(policy, 0, EPISODES)
   env = make_env(cfg.body, layouts="eval", config=cfg.env)
   act, advance = jax.jit(jax.vmap(policy.act)), jax.jit(jax.vmap(env.advance))
@@ -44,11 +44,11 @@ def check(arm: str, member: int) -> str:
     now = np.asarray(state.data.qpos[:, :3])
     peak = np.where(alive, np.maximum(peak, now[:, 2]), peak)
     crossed = ((before[:, None, 0] < walls[:, :, 1]) & (now[:, None, 0] >= walls[:, :, 0])).any(1)
-    over |= alive & crossed & (now[:, 2] > WALL_TOP)
+    over |= alive & crossed & (now[:, 2] > top)
     before, alive = now, alive & ~np.asarray(state.done)
     if not alive.any():
       break
-  return (f"{arm} member {member}: torso above {WALL_TOP} m in {(peak > WALL_TOP).sum()}/{EPISODES}"
+  return (f"{arm} member {member}: torso above {top} m in {(peak > top).sum()}/{EPISODES}"
           f" episodes, peak median {np.median(peak):.2f} m, max {peak.max():.2f} m; over a wall"
           f" in {over.sum()}/{EPISODES}")
 
