@@ -87,7 +87,8 @@ def summarize(roots: list[str], baseline: str) -> dict:
         "final_success": final,
         "seeds_at_least_baseline_everywhere": sum(at_least_everywhere(c, b)
                                                   for c, b in zip(curves, base)),
-        "seeds_half_the_steps": sum(within_half(s, b) for s, b in zip(to50, base50)),
+        "seeds_half_the_steps": sum(within_half(s, b, c[-1][0])
+                                    for s, b, c in zip(to50, base50, base)),
         "mean_at_least_baseline_mean_everywhere": not below,
         "mean_below_baseline_mean_at": below,
         "mean_steps_to_50": next((int(s) for s, m in zip(steps, table.mean(0)) if m >= 0.5),

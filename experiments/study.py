@@ -591,7 +591,8 @@ def arm_report(task: Task) -> dict:
 
 def compare(arm: dict, base: dict, c: Comparison) -> dict:
   """Per seed both arms have: steps to 50% of each, their ratio and whether the arm's are at
-  most half the baseline's (`experiments.summarize.within_half`)."""
+  most half the baseline's (`experiments.summarize.within_half`: against a baseline that never
+  reached 50%, at most half the env steps it trained)."""
   mine = {m["seed"]: m["steps_to_50"] for m in arm.get("members", [])}
   theirs = {m["seed"]: m["steps_to_50"] for m in base.get("members", [])}
   rows = []
@@ -599,7 +600,7 @@ def compare(arm: dict, base: dict, c: Comparison) -> dict:
     a, b = mine[seed], theirs[seed]
     rows.append({"seed": seed, "steps_to_50": a, "baseline_steps_to_50": b,
                  "ratio": a / b if a is not None and b is not None else None,
-                 "half": within_half(a, b)})
+                 "half": within_half(a, b, base.get("env_steps", 0))})
   return {"arm": c.arm, "baseline": c.baseline, "per_seed": rows,
           "seeds_half": sum(r["half"] for r in rows), "seeds": len(rows)}
 
@@ -669,9 +670,10 @@ def _comparison_rows(c: dict) -> list[str]:
   rows = []
   for r in c["per_seed"]:
     ratio = "-" if r["ratio"] is None else f"{r['ratio']:.2f}"
+    unknown = r["steps_to_50"] is not None and r["baseline_steps_to_50"] is None
+    half = "yes" if r["half"] else "not shown" if unknown else "no"
     rows.append(f"| {c['arm']} | {c['baseline']} | {r['seed']} | {fmt_steps(r['steps_to_50'])} "
-                f"| {fmt_steps(r['baseline_steps_to_50'])} | {ratio} | "
-                f"{'yes' if r['half'] else 'no'} |")
+                f"| {fmt_steps(r['baseline_steps_to_50'])} | {ratio} | {half} |")
   rows.append(f"| **{c['arm']}** | **{c['baseline']}** | all | | | | "
               f"**{c['seeds_half']} of {c['seeds']} seeds** |")
   return rows

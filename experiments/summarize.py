@@ -43,19 +43,24 @@ def at_least_everywhere(points, base, column: int = 1) -> bool:
   return all(p[column] >= b[p[0]] for p in points if p[0] in b)
 
 
-def within_half(steps: int | None, base_steps: int | None) -> bool:
-  """Whether a run reached a level in at most half the baseline's env steps (always, when the
-  baseline never reached it; never, when the run didn't)."""
-  return steps is not None and (base_steps is None or 2 * steps <= base_steps)
+def within_half(steps: int | None, base_steps: int | None, base_trained: int) -> bool:
+  """Whether a run reached a level in at most half the baseline's env steps. A baseline that
+  never reached it in its `base_trained` env steps would reach it later, if at all, so the run
+  is within half only when it took at most half of those; a run that never reached it never is.
+  """
+  if steps is None:
+    return False
+  return 2 * steps <= (base_trained if base_steps is None else base_steps)
 
 
-def half_the_steps(steps: int | None, base_steps: int | None) -> str:
+def half_the_steps(steps: int | None, base_steps: int | None, base_trained: int) -> str:
   """`within_half`, in words."""
   if steps is None:
     return "no (never reached)"
   if base_steps is None:
-    return "yes (baseline never reached it)"
-  return "yes" if within_half(steps, base_steps) else "no"
+    verdict = "yes" if within_half(steps, base_steps, base_trained) else "not shown"
+    return f"{verdict} (baseline never reached it in {base_trained:,} steps)"
+  return "yes" if within_half(steps, base_steps, base_trained) else "no"
 
 
 def source_of(run_dir: str) -> dict | None:
@@ -111,7 +116,7 @@ def main(argv: list[str]) -> int:
       entry["success_at_least_baseline_everywhere"] = at_least_everywhere(pts, base, 1)
       entry["return_at_least_baseline_everywhere"] = at_least_everywhere(pts, base, 2)
       entry["half_the_baseline_steps_to_50"] = half_the_steps(
-          entry["steps_to_50"], first_reaching(base, 0.5))
+          entry["steps_to_50"], first_reaching(base, 0.5), base[-1][0])
     data[d] = entry
     fmt = lambda s: "never" if s is None else f"{s:,}"
     rows.append(f"| {d} | {cfg.body} | {cfg.agent} | {(src['hl'] or '-') if src else '-'} | "

@@ -558,3 +558,19 @@ def _check_pack(pack, source: str) -> None:
   assert "tiny/source/metrics.jsonl" in names and "tiny/source/config.json" in names
   assert not [n for n in names if "/tensorboard" in n]
   assert checkpoint.latest_update(os.path.join(source, "checkpoints")) == 2
+
+
+def test_a_baseline_that_never_reached_50_is_beaten_in_half_only_within_half_its_budget():
+  # The GPU's hl-navigation study (2026-12-21): scratch never reached 50% in 12.04M env steps;
+  # the frozen HL's seed 0 did at 3.28M (within half, whenever scratch gets there), seed 2 at
+  # 10.65M (not shown: scratch might get there at 12.1M), seed 1 never.
+  members = lambda steps: [{"seed": s, "steps_to_50": n} for s, n in enumerate(steps)]
+  arm = {"members": members([3_280_000, None, 10_650_000]), "env_steps": 12_042_240}
+  base = {"members": members([None, None, None]), "env_steps": 12_042_240}
+  c = study.compare(arm, base, Comparison("frozen", "scratch"))
+  assert [r["half"] for r in c["per_seed"]] == [True, False, False] and c["seeds_half"] == 1
+  rows = study._comparison_rows(c)
+  assert rows[0] == "| frozen | scratch | 0 | 3.28M | never | - | yes |"
+  assert rows[1] == "| frozen | scratch | 1 | never | never | - | no |"
+  assert rows[2] == "| frozen | scratch | 2 | 10.65M | never | - | not shown |"
+  assert rows[3] == "| **frozen** | **scratch** | all | | | | **1 of 3 seeds** |"
