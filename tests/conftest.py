@@ -35,6 +35,8 @@ SLOW_MODULES = (
 """Modules whose tests compile a training step, a walker's MJX rollout or a renderer."""
 
 SLOW_TESTS = (
+    "tests/experiments/test_device_wheels.py::test_what_a_device_call_runs_needs_none_of_the_"
+    "left_out_modules",
     "tests/envs/test_corridor.py::test_reset_and_step_shapes_and_dtypes",
     "tests/envs/test_corridor.py::test_start_without_forward_observes_as_with_it",
     "tests/envs/test_corridor.py::test_step_equals_advance_then_reset_done",
