@@ -27,7 +27,9 @@ comparison: each seed's steps to 50% against its baseline's; per seed: every arm
 `curves.png` (held-out success and x reached, members' mean and range, a column per body).
 `--pack OUT` also writes `NAME-runs.tgz` (every run without checkpoints and TensorBoard files,
 and the logs) and `NAME-sources.tgz` (the arms other arms transfer from, with their newest
-checkpoint) to OUT, each split into `.partN` files under `PACK_LIMIT` bytes when larger.
+checkpoint: a complete source without its optimiser states, for transfers only, a third of the
+size; an incomplete one whole, to resume) to OUT, each split into `.partN` files under
+`PACK_LIMIT` bytes when larger.
 `--unpack` restores such archives under ROOT (runs already there are kept), so a later call on a
 fresh machine resumes and transfers from them.
 """
@@ -47,6 +49,7 @@ import shutil
 import subprocess
 import sys
 import tarfile
+import tempfile
 import threading
 import time
 import traceback
@@ -827,11 +830,22 @@ def _add_runs(tasks: tuple[Task, ...], name: str) -> Callable[[tarfile.TarFile],
   return add
 
 
-def _add_sources(tasks: tuple[Task, ...], name: str) -> Callable[[tarfile.TarFile], None]:
-  from hrljax.run import checkpoint
+def _add_sources(tasks: tuple[Task, ...], name: str,
+                 log: Callable[[str], None]) -> Callable[[tarfile.TarFile], None]:
+  """Adds each source arm with its newest checkpoint: a complete one as a transfer-only copy
+  (`hrljax.run.rundir.transfer_only_copy`: no optimiser states, a third of the size), an
+  incomplete one whole, to resume."""
+  from hrljax.run import checkpoint, rundir
 
   def add(tar: tarfile.TarFile) -> None:
     for t in tasks:
+      if status(t) == COMPLETE:
+        with tempfile.TemporaryDirectory() as tmp:
+          update = rundir.transfer_only_copy(t.run_dir, os.path.join(tmp, t.arm))
+          tar.add(os.path.join(tmp, t.arm), f"{name}/{t.arm}")
+        log(f"pack: source {t.arm} (complete) for transfers only, update {update} without "
+            f"its optimiser states")
+        continue
       newest = checkpoint.latest_update(os.path.join(t.run_dir, CHECKPOINT_DIR))
       tar.add(t.run_dir, f"{name}/{t.arm}", filter=_without(("tensorboard",), str(newest)))
   return add
@@ -852,7 +866,7 @@ def pack(study: Study, tasks: tuple[Task, ...], report_dir: str, out: str,
                   and os.path.isdir(os.path.join(t.run_dir, CHECKPOINT_DIR)))
   if sources:
     parts = write_archive(os.path.join(out, f"{study.name}-sources.tgz"),
-                          _add_sources(sources, study.name))
+                          _add_sources(sources, study.name, log))
     if len(files) + len(parts) > PACK_FILES:
       for p in parts:
         os.remove(p)

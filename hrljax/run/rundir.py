@@ -11,6 +11,8 @@ Layout (written by `hrljax.run.loop.train`):
   tensorboard/          the same scalars for TensorBoard, one folder per member
   learning_curve.png    return and success against env steps (members and their mean)
   summary.json          the final evaluation per member and over the population, throughput
+  TRANSFER_ONLY         (a copy made by `transfer_only_copy`) the optimiser states are zeros:
+                        a source to transfer from, never to resume
 """
 
 from __future__ import annotations
@@ -19,15 +21,19 @@ import functools
 import glob
 import json
 import os
+import shutil
 import sys
 import time
+
+import jax
+import numpy as np
 
 from hrljax.envs.corridor import CorridorEnv
 from hrljax.envs.walkers import get_walker
 from hrljax.hrl.acting import make_actor
 from hrljax.hrl.config import TrainConfig
 from hrljax.hrl.trainer import fresh_levels
-from hrljax.run import checkpoint, configio, lock, metrics
+from hrljax.run import checkpoint, configio, lock, metrics, plots
 from hrljax.run.errors import UserError, check_writable_dir
 from hrljax.run.source import SOURCE_FILE, Source
 
@@ -39,6 +45,11 @@ RESUMABLE_CHANGES = ("total_steps", "eval_every")
 """Config fields a resumed run may change: to train longer, or to evaluate more or less often.
 The traced functions read neither, and evaluation draws its own keys, so no training step
 changes (`checkpoint_every` is not one of them: saving restarts the episodes)."""
+TRANSFER_ONLY_FILE = "TRANSFER_ONLY"
+"""Marks a run directory whose checkpoint keeps the parameters and normalisers but not the
+optimiser states (`transfer_only_copy`): transfers read it, training refuses to resume it."""
+COPIED_FILES = (CONFIG_FILE, SUMMARY_FILE, SOURCE_FILE, metrics.METRICS_FILE, plots.CURVE_FILE)
+"""What `transfer_only_copy` copies beside the checkpoint (those the run has)."""
 
 
 def default_run_dir(cfg: TrainConfig, root: str = "runs", tag: str = "") -> str:
@@ -132,13 +143,46 @@ def prepare_run_dir(run_dir: str, cfg: TrainConfig, source: Source | None = None
 
 def _check_resumable(run_dir: str) -> None:
   """Refuses a run that has trained (metrics past update 0) but has no checkpoint left, e.g.
-  one copied without its checkpoints, before anything in it is written."""
+  one copied without its checkpoints, and a transfer-only copy, before anything in it is
+  written."""
+  if os.path.exists(os.path.join(run_dir, TRANSFER_ONLY_FILE)):
+    raise UserError(f"{run_dir} is a transfer-only copy (its checkpoint has no optimiser "
+                    f"states): transfer from it, or train on in the run it was copied from")
   if checkpoint.latest_update(os.path.join(run_dir, CHECKPOINT_DIR)) is not None:
     return
   done = max((r["update"] for r in metrics.read(run_dir)), default=0)
   if done > 0:
     raise UserError(f"{run_dir} has metrics up to update {done} but no checkpoint to resume "
                     f"from; give a new RUN= (or delete that folder to start it over)")
+
+
+def transfer_only_copy(run_dir: str, out_dir: str) -> int:
+  """Copies `run_dir` to the new `out_dir` for transfers alone: its newest readable checkpoint
+  with every optimiser state zeroed (Adam's two moments are two thirds of a checkpoint and
+  zeros compress to nothing: three ball members pack into 7.6 MB instead of 22.2 MB),
+  `COPIED_FILES` and the `TRANSFER_ONLY_FILE` marker, which makes training refuse to resume
+  the copy.
+
+  Returns:
+    The update of the checkpoint copied.
+
+  Raises:
+    UserError: when `run_dir` holds no readable checkpoint or `out_dir` exists.
+  """
+  if os.path.exists(out_dir):
+    raise UserError(f"{out_dir} exists; a transfer-only copy goes into a new folder")
+  _, saved, _ = load_population(run_dir)
+  zero = lambda tree: jax.tree.map(np.zeros_like, jax.device_get(tree))
+  strip = lambda level: None if level is None else level.replace(opt_state=zero(level.opt_state))
+  make_dir(out_dir)
+  checkpoint.save(os.path.join(out_dir, CHECKPOINT_DIR),
+                  saved.replace(hl=strip(saved.hl), ll=strip(saved.ll)))
+  for name in COPIED_FILES:
+    if os.path.isfile(os.path.join(run_dir, name)):
+      shutil.copy2(os.path.join(run_dir, name), os.path.join(out_dir, name))
+  with open(os.path.join(out_dir, TRANSFER_ONLY_FILE), "w") as f:
+    json.dump({"copied_from": run_dir, "update": int(saved.update)}, f)
+  return int(saved.update)
 
 
 def newest_run(body: str, agent: str, root: str = "runs") -> str:

@@ -13,6 +13,7 @@ import tarfile
 import textwrap
 import time
 
+import jax
 import numpy as np
 import pytest
 
@@ -22,8 +23,8 @@ from experiments.study import (COMPLETE, FAILED, INCOMPLETE, NO_TIME, SKIPPED, W
 from hrljax import train, transfer
 from hrljax.envs import ARENAS
 from hrljax.hrl.config import TrainConfig
-from hrljax.run import checkpoint, configio, metrics
-from hrljax.run.errors import cli
+from hrljax.run import checkpoint, configio, metrics, rundir
+from hrljax.run.errors import UserError, cli
 from tests.run.conftest import tiny_config
 
 SEEDS = (0, 1, 2, 3, 4)
@@ -514,6 +515,8 @@ def test_a_tiny_study_end_to_end(tmp_path, capsys):
   printed = capsys.readouterr().out
   assert "[source] complete (160 env steps per member), skipped" in printed
   assert "all 3 arms complete" in printed
+  assert ("pack: source source (complete) for transfers only, update 2 without its optimiser "
+          "states") in printed
   after = _files(os.path.join(root, "tiny"))
   assert {p: t for p, t in after.items() if "/report/" not in p} == before
   _check_report(tmp_path, source, moved)
@@ -558,6 +561,27 @@ def _check_pack(pack, source: str) -> None:
   assert "tiny/source/metrics.jsonl" in names and "tiny/source/config.json" in names
   assert not [n for n in names if "/tensorboard" in n]
   assert checkpoint.latest_update(os.path.join(source, "checkpoints")) == 2
+  _check_transfer_only(pack, source)
+
+
+def _check_transfer_only(pack, source: str) -> None:
+  """The complete source came packed for transfers alone: unpacked, its parameters,
+  normalisers, key and update are the source's, its optimiser states zeros, and training
+  refuses to resume it."""
+  assert study.unpack([str(pack / "tiny-sources.tgz")], str(pack / "new"),
+                      log=lambda _: None) == ["tiny/source"]
+  copy = str(pack / "new" / "tiny" / "source")
+  assert os.path.isfile(os.path.join(copy, rundir.TRANSFER_ONLY_FILE))
+  cfg, a, _ = rundir.load_population(source)
+  _, b, _ = rundir.load_population(copy)
+  kept = lambda c: (c.hl.params, c.ll.params, c.rng, c.update)
+  for x, y in zip(jax.tree.leaves(kept(a)), jax.tree.leaves(kept(b))):
+    np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+  moments = jax.tree.leaves((b.hl.opt_state, b.ll.opt_state))
+  assert moments and not any(np.any(m) for m in moments)
+  assert any(np.any(m) for m in jax.tree.leaves(a.ll.opt_state))
+  with pytest.raises(UserError, match="is a transfer-only copy"):
+    rundir.check_run_dir(copy, cfg)
 
 
 def test_a_baseline_that_never_reached_50_is_beaten_in_half_only_within_half_its_budget():
