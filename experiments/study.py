@@ -18,6 +18,10 @@ arms of one config share its compiled functions; with more (4 on a GPU) each arm
 of its own with `XLA_PYTHON_CLIENT_MEM_FRACTION` set to share the GPU (`--gpu-memory`, 0.9 by
 default, split evenly between them: give two studies run side by side 0.45 each), its output
 (without progress bars) in `ROOT/NAME/<arm>.log`; a failing arm does not stop the others.
+Processes share the host's cores while they compile: on one H100 host (16 cores, 3-member ball
+populations) an arm compiled in 81-99 s alone, 130 s beside one other and 193 s among six, while
+the GPU's throughput over all of them stayed about the same, so a call of a few minutes gets
+most done with one or two arms at a time (results/hl-navigation-gpu-h100-2026-12-21).
 
 After every call the report is written to `--out` (default `ROOT/NAME/report`): `table.md` and
 `table.json` (per arm: steps to 50% and 90% held-out success and final success and return, as
