@@ -33,7 +33,7 @@ from hrljax.envs.walkers import get_walker
 from hrljax.hrl.acting import make_actor
 from hrljax.hrl.config import TrainConfig
 from hrljax.hrl.trainer import fresh_levels
-from hrljax.run import checkpoint, configio, lock, metrics, plots
+from hrljax.run import checkpoint, configio, lock, metrics
 from hrljax.run.errors import UserError, check_writable_dir
 from hrljax.run.source import SOURCE_FILE, Source
 
@@ -48,8 +48,6 @@ changes (`checkpoint_every` is not one of them: saving restarts the episodes).""
 TRANSFER_ONLY_FILE = "TRANSFER_ONLY"
 """Marks a run directory whose checkpoint keeps the parameters and normalisers but not the
 optimiser states (`transfer_only_copy`): transfers read it, training refuses to resume it."""
-COPIED_FILES = (CONFIG_FILE, SUMMARY_FILE, SOURCE_FILE, metrics.METRICS_FILE, plots.CURVE_FILE)
-"""What `transfer_only_copy` copies beside the checkpoint (those the run has)."""
 
 
 def default_run_dir(cfg: TrainConfig, root: str = "runs", tag: str = "") -> str:
@@ -159,9 +157,9 @@ def _check_resumable(run_dir: str) -> None:
 def transfer_only_copy(run_dir: str, out_dir: str) -> int:
   """Copies `run_dir` to the new `out_dir` for transfers alone: its newest readable checkpoint
   with every optimiser state zeroed (Adam's two moments are two thirds of a checkpoint and
-  zeros compress to nothing: three ball members pack into 7.6 MB instead of 22.2 MB),
-  `COPIED_FILES` and the `TRANSFER_ONLY_FILE` marker, which makes training refuse to resume
-  the copy.
+  zeros compress to nothing: three ball members pack into 7.6 MB instead of 22.2 MB), the
+  run's other top-level files but its lock (config, metrics, summary, curve, source) and the
+  `TRANSFER_ONLY_FILE` marker, which makes training refuse to resume the copy.
 
   Returns:
     The update of the checkpoint copied.
@@ -177,9 +175,9 @@ def transfer_only_copy(run_dir: str, out_dir: str) -> int:
   make_dir(out_dir)
   checkpoint.save(os.path.join(out_dir, CHECKPOINT_DIR),
                   saved.replace(hl=strip(saved.hl), ll=strip(saved.ll)))
-  for name in COPIED_FILES:
-    if os.path.isfile(os.path.join(run_dir, name)):
-      shutil.copy2(os.path.join(run_dir, name), os.path.join(out_dir, name))
+  for entry in os.scandir(run_dir):
+    if entry.is_file() and entry.name != lock.LOCK_FILE:
+      shutil.copy2(entry.path, os.path.join(out_dir, entry.name))
   with open(os.path.join(out_dir, TRANSFER_ONLY_FILE), "w") as f:
     json.dump({"copied_from": run_dir, "update": int(saved.update)}, f)
   return int(saved.update)
