@@ -65,7 +65,7 @@ import numpy as np
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from experiments.summarize import within_half, write_markdown  # noqa: E402
+from experiments.summarize import half_verdict, within_half, write_markdown  # noqa: E402
 from hrljax.run import metrics  # noqa: E402
 from hrljax.run.errors import ArgumentParser, UserError, check_writable_dir, cli  # noqa: E402
 from hrljax.run.rundir import CHECKPOINT_DIR, CONFIG_FILE, load_config, read_summary  # noqa: E402
@@ -602,12 +602,13 @@ def compare(arm: dict, base: dict, c: Comparison) -> dict:
   reached 50%, at most half the env steps it trained)."""
   mine = {m["seed"]: m["steps_to_50"] for m in arm.get("members", [])}
   theirs = {m["seed"]: m["steps_to_50"] for m in base.get("members", [])}
+  trained = base.get("env_steps", 0)
   rows = []
   for seed in [s for s in mine if s in theirs]:
     a, b = mine[seed], theirs[seed]
     rows.append({"seed": seed, "steps_to_50": a, "baseline_steps_to_50": b,
                  "ratio": a / b if a is not None and b is not None else None,
-                 "half": within_half(a, b, base.get("env_steps", 0))})
+                 "half": within_half(a, b, trained), "verdict": half_verdict(a, b, trained)})
   return {"arm": c.arm, "baseline": c.baseline, "per_seed": rows,
           "seeds_half": sum(r["half"] for r in rows), "seeds": len(rows)}
 
@@ -677,10 +678,8 @@ def _comparison_rows(c: dict) -> list[str]:
   rows = []
   for r in c["per_seed"]:
     ratio = "-" if r["ratio"] is None else f"{r['ratio']:.2f}"
-    unknown = r["steps_to_50"] is not None and r["baseline_steps_to_50"] is None
-    half = "yes" if r["half"] else "not shown" if unknown else "no"
     rows.append(f"| {c['arm']} | {c['baseline']} | {r['seed']} | {fmt_steps(r['steps_to_50'])} "
-                f"| {fmt_steps(r['baseline_steps_to_50'])} | {ratio} | {half} |")
+                f"| {fmt_steps(r['baseline_steps_to_50'])} | {ratio} | {r['verdict']} |")
   rows.append(f"| **{c['arm']}** | **{c['baseline']}** | all | | | | "
               f"**{c['seeds_half']} of {c['seeds']} seeds** |")
   return rows

@@ -53,14 +53,22 @@ def within_half(steps: int | None, base_steps: int | None, base_trained: int) ->
   return 2 * steps <= (base_trained if base_steps is None else base_steps)
 
 
+def half_verdict(steps: int | None, base_steps: int | None, base_trained: int) -> str:
+  """`within_half` as 'yes' or 'no', or 'not shown' where the run reached the level, the
+  baseline never did and the run took more than half the baseline's trained steps."""
+  if within_half(steps, base_steps, base_trained):
+    return "yes"
+  return "not shown" if steps is not None and base_steps is None else "no"
+
+
 def half_the_steps(steps: int | None, base_steps: int | None, base_trained: int) -> str:
-  """`within_half`, in words."""
+  """`half_verdict`, with why where the run or the baseline never reached the level."""
   if steps is None:
     return "no (never reached)"
+  verdict = half_verdict(steps, base_steps, base_trained)
   if base_steps is None:
-    verdict = "yes" if within_half(steps, base_steps, base_trained) else "not shown"
     return f"{verdict} (baseline never reached it in {base_trained:,} steps)"
-  return "yes" if within_half(steps, base_steps, base_trained) else "no"
+  return verdict
 
 
 def source_of(run_dir: str) -> dict | None:
