@@ -1,7 +1,7 @@
 """Does a run's HL navigate by itself? Its greedy subgoals steer an ideal follower.
 
     python -m experiments.hl_follow RUN_DIR [--member I | --all-members] [--layouts eval]
-        [--speed 2.0] [--radius 0.3] [--out FILE.json]
+        [--speed 2.0] [--radius 0.3] [--out FILE.json] [--png FILE.png [--draw 3]]
 
 A frozen HL hands a new body its subgoals and nothing else; whether they lead through the
 gaps is a property of the HL alone, yet a transfer run mixes it with how well the new LL
@@ -19,7 +19,10 @@ solved, the mean furthest x, the median steps to the goal of the solved ones, th
 blocks whose subgoal is the scripted HL's (`hrljax.hrl.scripted`, the rule agreement of the
 run's evaluations, here along the follower's path) and the subgoal histogram; and the same for
 the scripted rule itself under the same follower, the reference (it solves every layout of both
-arenas' held-out pools at 0.5 s blocks: `tests/hrl/test_scripted.py`).
+arenas' held-out pools at 0.5 s blocks: `tests/hrl/test_scripted.py`). `--png` draws the
+follower's episodes on the first `--draw` layouts of the pool, a row for the rule and one per
+member, with `experiments.paths`' panels (the path coloured by step, an arrow at every block
+start: where the HL alone leads).
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from experiments import paths
 from hrljax.envs import arena as arena_lib
 from hrljax.envs import minimap as mm
 from hrljax.envs.config import EnvConfig
@@ -172,6 +176,28 @@ def summary(path: Path, goal_x: float) -> dict:
   }
 
 
+def episodes(path: Path, pool: arena_lib.Layout, env: EnvConfig, n: int) -> list[paths.Episode]:
+  """The follower's episodes on the first `n` layouts of `pool`, as `experiments.paths` draws
+  them (no return: the follower earns none)."""
+  out = []
+  for i in range(min(n, path.done_at.shape[0])):
+    end = min(int(path.done_at[i]) + 1, path.subgoal.shape[1])
+    blocks = path.new_block[i, :end]
+    layout = jax.tree.map(lambda x: x[i], pool)
+    out.append(paths.Episode(
+        path=path.pos[i, :end + 1], block_starts=path.pos[i, :end][blocks],
+        subgoals=path.subgoal[i, :end][blocks],
+        walls=np.asarray(arena_lib.wall_rects(layout, env.arena)), layout=i,
+        success=bool(path.done_at[i] < path.subgoal.shape[1]), episode_return=float("nan")))
+  return out
+
+
+def caption(label: str, ep: paths.Episode) -> str:
+  """A follower panel's title: no return."""
+  return (f"{label}, layout {ep.layout}: {'solved' if ep.success else 'not solved'}, "
+          f"{ep.steps} steps")
+
+
 def _parse(argv: list[str]) -> argparse.Namespace:
   p = argparse.ArgumentParser(prog="python -m experiments.hl_follow",
                               description=__doc__.splitlines()[0])
@@ -183,7 +209,11 @@ def _parse(argv: list[str]) -> argparse.Namespace:
   p.add_argument("--speed", type=float, default=BALL_SPEED_MPS, help="follower's m/s")
   p.add_argument("--radius", type=float, default=BALL_RADIUS_M, help="follower's metres")
   p.add_argument("--out", default=None, help="JSON to write (default RUN_DIR/hl-follow.json)")
+  p.add_argument("--png", default=None, help="also draw the follower's episodes to this PNG")
+  p.add_argument("--draw", type=int, default=3, help="layouts drawn per row with --png")
   args = p.parse_args(argv)
+  if args.draw < 1:
+    raise UserError(f"--draw must be at least 1, got {args.draw}")
   if args.layouts not in arena_lib.SPLITS:
     raise UserError(f"unknown layout pool {args.layouts!r}; valid pools: "
                     f"{', '.join(arena_lib.SPLITS)}")
@@ -216,18 +246,27 @@ def main(argv: list[str]) -> int:
   env = cfg.env
   pool = arena_lib.make_layouts(env.arena, args.layouts)
   shape = (cfg.k, args.speed, args.radius)
+  rule = follow_pool(rule_decide(env), None, pool, env, *shape)
   out = {"run": args.run_dir, "agent": cfg.agent, "layouts": args.layouts, "k": cfg.k,
          "speed_mps": args.speed, "radius_m": args.radius,
-         "rule": summary(follow_pool(rule_decide(env), None, pool, env, *shape),
-                         env.arena.goal_x),
-         "members": []}
+         "rule": summary(rule, env.arena.goal_x), "members": []}
+  rows = [("scripted rule", episodes(rule, pool, env, args.draw))]
   print(_line("scripted rule", out["rule"]))
   for m in members:
     policy = load_policy(args.run_dir, member=m)
-    s = summary(follow_pool(hl_decide(cfg, policy.action_size), policy.hl_params, pool, env,
-                            *shape), env.arena.goal_x)
+    followed = follow_pool(hl_decide(cfg, policy.action_size), policy.hl_params, pool, env,
+                           *shape)
+    s = summary(followed, env.arena.goal_x)
     out["members"].append({"member": m, "seed": policy.seed, **s})
-    print(_line(f"member {m} (seed {policy.seed})", s))
+    label = f"member {m} (seed {policy.seed})"
+    rows.append((label, episodes(followed, pool, env, args.draw)))
+    print(_line(label, s))
+  if args.png:
+    paths.save(paths.figure(rows, env.arena, (
+        f"{cfg.agent} {cfg.body}'s HL alone: an ideal follower ({args.radius:g} m disc at "
+        f"{args.speed:g} m/s) on {paths.POOL_NAMES[args.layouts]}, a subgoal every {cfg.k} steps"
+        f" (arrows); {args.run_dir}"), caption), args.png)
+    print(f"wrote {args.png}")
   path = args.out or os.path.join(args.run_dir, "hl-follow.json")
   tmp = f"{path}.tmp-{os.getpid()}"
   with open(tmp, "w") as f:

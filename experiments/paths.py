@@ -253,9 +253,16 @@ def draw_episode(ax, episode: Episode, arena: ArenaConfig, max_steps: int,
   return line
 
 
-def figure(rows: list[tuple[str, list[Episode]]], arena: ArenaConfig, title: str) -> Figure:
-  """One row of panels per (label, episodes) of `rows`, a panel per episode, titled with the
-  label, the layout, success, return and steps; one colour scale of steps for all."""
+def panel_title(label: str, ep: Episode) -> str:
+  """A panel's title: the row's label, the layout, success, return and steps."""
+  return (f"{label}, layout {ep.layout}: {'success' if ep.success else 'no success'}, "
+          f"return {ep.episode_return:.2f}, {ep.steps} steps")
+
+
+def figure(rows: list[tuple[str, list[Episode]]], arena: ArenaConfig, title: str,
+           caption: Callable[[str, Episode], str] = panel_title) -> Figure:
+  """One row of panels per (label, episodes) of `rows`, a panel per episode, titled by
+  `caption(label, episode)`; one colour scale of steps for all."""
   n_rows, n_cols = len(rows), max(len(eps) for _, eps in rows)
   max_steps = max(ep.steps for _, eps in rows for ep in eps)
   length = arena.course_length - arena.back_wall_x + 2 * arena.wall_thickness + 0.6
@@ -273,9 +280,7 @@ def figure(rows: list[tuple[str, list[Episode]]], arena: ArenaConfig, title: str
         ax.set_axis_off()
         continue
       ep = eps[c]
-      line = draw_episode(ax, ep, arena, max_steps, (
-          f"{label}, layout {ep.layout}: {'success' if ep.success else 'no success'}, "
-          f"return {ep.episode_return:.2f}, {ep.steps} steps"))
+      line = draw_episode(ax, ep, arena, max_steps, caption(label, ep))
   fig.colorbar(line, ax=axes, label="step", fraction=0.02, pad=0.01)
   fig.suptitle(title, fontsize=10)
   return fig

@@ -7,6 +7,7 @@ import json
 import math
 import os
 
+import imageio.v2 as imageio
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -76,6 +77,10 @@ def test_the_scripted_rule_leads_the_follower_through_every_layout():
   assert s["x_reached"] == pytest.approx(ENV.arena.goal_x)
   assert 180 <= s["median_steps_to_goal"] < 400
   assert path.pos[..., 0].min() > -0.5
+  for i, ep in enumerate(hl_follow.episodes(path, pool, ENV, 2)):
+    assert ep.success and ep.layout == i and ep.steps == path.done_at[i] + 1
+    assert ep.path[-1, 0] >= ENV.arena.goal_x > ep.path[-2, 0]
+    assert len(ep.subgoals) == math.ceil(ep.steps / 5) == len(ep.block_starts)
 
 
 @pytest.fixture(scope="module")
@@ -89,10 +94,13 @@ def run_dir(tmp_path_factory) -> str:
 def test_cli_follows_every_members_hl_and_writes_json(run_dir, tmp_path, capsys):
   """Each member's HL and the rule, one line each; the JSON holds the same, per member seed;
   the member's figures are what `follow_pool` gives its HL directly."""
-  out = str(tmp_path / "follow.json")
-  assert cli(hl_follow.main, [run_dir, "--all-members", "--out", out]) == 0
+  out, png = str(tmp_path / "follow.json"), str(tmp_path / "follow.png")
+  argv = [run_dir, "--all-members", "--out", out, "--png", png, "--draw", "2"]
+  assert cli(hl_follow.main, argv) == 0
   lines = capsys.readouterr().out.splitlines()
-  assert lines[0].startswith("scripted rule") and lines[-1] == f"wrote {out}"
+  assert lines[0].startswith("scripted rule") and lines[-2:] == [f"wrote {png}", f"wrote {out}"]
+  height, width = imageio.imread(png).shape[:2]
+  assert width > height > 100  # three rows (the rule, two members) of two corridor panels
   assert [ln.split()[1] for ln in lines[1:3]] == ["0", "1"]
   got = json.load(open(out))
   assert [m["seed"] for m in got["members"]] == list(POPULATION_SEEDS)
@@ -119,4 +127,5 @@ def test_bad_input_is_one_line_and_exit_2(run_dir, tmp_path, capsys):
   assert "unknown layout pool 'test'" in _error([run_dir, "--layouts", "test"], capsys)
   assert "--speed and --radius must be > 0" in _error([run_dir, "--speed", "0"], capsys)
   assert "member 2 does not exist" in _error([run_dir, "--member", "2"], capsys)
+  assert "--draw must be at least 1" in _error([run_dir, "--png", "x.png", "--draw", "0"], capsys)
   assert not os.path.exists(os.path.join(run_dir, "hl-follow.json"))
