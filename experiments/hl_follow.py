@@ -86,7 +86,7 @@ class Path:
 
 def blocked(pos: jax.Array, rects: jax.Array, radius: float, half_width: float) -> jax.Array:
   """Whether a disc of `radius` at `pos` (..., 2) overlaps one of the walls `rects` (n, 4),
-  rows [x0, x1, y0, y1], or crosses a side wall at |y| = `half_width`."""
+  rows [x0, x1, y0, y1], or crosses a side wall at |y| = `half_width`: (...,) bool."""
   near_x = jnp.clip(pos[..., None, 0], rects[:, 0], rects[:, 1])
   near_y = jnp.clip(pos[..., None, 1], rects[:, 2], rects[:, 3])
   into_wall = jnp.any(jnp.hypot(pos[..., None, 0] - near_x, pos[..., None, 1] - near_y)
@@ -96,8 +96,22 @@ def blocked(pos: jax.Array, rects: jax.Array, radius: float, half_width: float) 
 
 def follow(decide: Decide, params, layout: arena_lib.Layout, env: EnvConfig, k: int,
            speed: float, radius: float) -> Path:
-  """One layout's episode of the follower under `decide` with `params`, for `env.time_limit`
-  steps (vmap it over a pool)."""
+  """One layout's episode of the follower under `decide`, for `env.time_limit` steps (vmap it
+  over a pool).
+
+  Args:
+    decide: the HL's decision for one env (`Decide`).
+    params: what `decide` takes first (a member's HL `LevelParams`, or None for the rule).
+    layout: one layout (unbatched `Layout`).
+    env: the env config whose arena, minimap, control step and time limit apply.
+    k: steps per HL decision.
+    speed: the follower's speed, m/s.
+    radius: the follower's radius, m.
+
+  Returns:
+    The episode as a `Path` without its leading layout axis: pos (T + 1, 2), subgoal,
+    rule and new_block (T,), done_at ().
+  """
   a = env.arena
   cmap = mm.course_map(layout, env)
   rects = arena_lib.wall_rects(layout, a)
@@ -160,8 +174,18 @@ def follow_pool(decide: Decide, params, pool: arena_lib.Layout, env: EnvConfig, 
 
 
 def summary(path: Path, goal_x: float) -> dict:
-  """The follower's figures over a pool: success share, mean furthest x, median steps to the
-  goal (None when no layout was solved), rule agreement over the blocks, subgoal shares."""
+  """The follower's figures over a pool.
+
+  Args:
+    path: `follow_pool`'s numpy `Path` over L layouts.
+    goal_x: the goal line's x, m (the furthest x counts up to it).
+
+  Returns:
+    layouts (L), success (share solved), x_reached (mean furthest x), median_steps_to_goal
+    (of the solved; None when none was), rule_agreement (share of blocks whose subgoal is the
+    rule's; None without blocks) and subgoal_share (8 shares of the blocks, 0 = east,
+    counter-clockwise).
+  """
   solved = path.done_at < path.subgoal.shape[1]
   blocks = path.new_block
   chosen = path.subgoal[blocks]
