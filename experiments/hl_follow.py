@@ -50,7 +50,7 @@ from hrljax.hrl.agent import LevelParams
 from hrljax.hrl.config import N_SUBGOALS, TrainConfig
 from hrljax.hrl.guiding import SUBGOAL_DIRECTIONS
 from hrljax.policy import load_policy
-from hrljax.run import cache, rundir
+from hrljax.run import cache, configio
 from hrljax.run.errors import UserError, cli
 
 BALL_RADIUS_M = 0.3
@@ -225,11 +225,7 @@ def caption(label: str, ep: paths.Episode) -> str:
 def _parse(argv: list[str]) -> argparse.Namespace:
   p = argparse.ArgumentParser(prog="python -m experiments.hl_follow",
                               description=__doc__.splitlines()[0])
-  p.add_argument("run_dir")
-  which = p.add_mutually_exclusive_group()
-  which.add_argument("--member", type=int, default=None, help="population member (default 0)")
-  which.add_argument("--all-members", action="store_true")
-  p.add_argument("--layouts", default="eval", help=f"one of {', '.join(arena_lib.SPLITS)}")
+  paths.add_run_arguments(p)
   p.add_argument("--speed", type=float, default=BALL_SPEED_MPS, help="follower's m/s")
   p.add_argument("--radius", type=float, default=BALL_RADIUS_M, help="follower's metres")
   p.add_argument("--out", default=None, help="JSON to write (default RUN_DIR/hl-follow.json)")
@@ -238,9 +234,7 @@ def _parse(argv: list[str]) -> argparse.Namespace:
   args = p.parse_args(argv)
   if args.draw < 1:
     raise UserError(f"--draw must be at least 1, got {args.draw}")
-  if args.layouts not in arena_lib.SPLITS:
-    raise UserError(f"unknown layout pool {args.layouts!r}; valid pools: "
-                    f"{', '.join(arena_lib.SPLITS)}")
+  paths.check_layouts(args.layouts)
   if not args.speed > 0 or not args.radius > 0:
     raise UserError(f"--speed and --radius must be > 0, got {args.speed:g} and {args.radius:g}")
   return args
@@ -259,14 +253,11 @@ def _line(label: str, s: dict) -> str:
 def main(argv: list[str]) -> int:
   args = _parse(argv)
   cache.enable()
-  cfg = rundir.load_config(args.run_dir)
+  first = load_policy(args.run_dir, member=args.member or 0)
+  cfg = first.config
   if not cfg.hierarchical:
     raise UserError(f"{args.run_dir} is a flat agent's run ({cfg.agent}): it has no HL to follow")
-  members = (range(cfg.population_size) if args.all_members
-             else [0 if args.member is None else args.member])
-  if not all(0 <= m < cfg.population_size for m in members):
-    raise UserError(f"{args.run_dir} has members 0-{cfg.population_size - 1}; member "
-                    f"{args.member} does not exist")
+  members = range(cfg.population_size) if args.all_members else [first.member]
   env = cfg.env
   pool = arena_lib.make_layouts(env.arena, args.layouts)
   shape = (cfg.k, args.speed, args.radius)
@@ -277,7 +268,7 @@ def main(argv: list[str]) -> int:
   rows = [("scripted rule", episodes(rule, pool, env, args.draw))]
   print(_line("scripted rule", out["rule"]))
   for m in members:
-    policy = load_policy(args.run_dir, member=m)
+    policy = first if m == first.member else load_policy(args.run_dir, member=m)
     followed = follow_pool(hl_decide(cfg, policy.action_size), policy.hl_params, pool, env,
                            *shape)
     s = summary(followed, env.arena.goal_x)
@@ -292,10 +283,7 @@ def main(argv: list[str]) -> int:
         f" (arrows); {args.run_dir}"), caption), args.png)
     print(f"wrote {args.png}")
   path = args.out or os.path.join(args.run_dir, "hl-follow.json")
-  tmp = f"{path}.tmp-{os.getpid()}"
-  with open(tmp, "w") as f:
-    json.dump(out, f, indent=2)
-  os.replace(tmp, path)
+  configio.write_atomic(path, json.dumps(out, indent=2))
   print(f"wrote {path}")
   return 0
 

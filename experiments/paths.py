@@ -311,23 +311,34 @@ def describe(label: str, e: int, ep: Episode, hierarchical: bool) -> str:
           f" return {ep.episode_return:.3f}, {ep.steps} steps, {subgoals}")
 
 
-def _parse(argv: list[str]) -> argparse.Namespace:
-  p = argparse.ArgumentParser(prog="python -m experiments.paths",
-                              description=__doc__.splitlines()[0])
+def add_run_arguments(p: argparse.ArgumentParser) -> None:
+  """The arguments this module and `experiments.hl_follow` share: RUN_DIR, `--member I` or
+  `--all-members`, and `--layouts` (checked by `check_layouts`)."""
   p.add_argument("run_dir")
   which = p.add_mutually_exclusive_group()
   which.add_argument("--member", type=int, default=None, help="population member (default 0)")
   which.add_argument("--all-members", action="store_true", help="one row of panels per member")
-  p.add_argument("--episodes", type=int, default=4)
-  p.add_argument("--seed", type=int, default=0, help="seeds the episodes' reset keys")
   p.add_argument("--layouts", default="eval",
                  help=f"the layout pool, one of {', '.join(SPLITS)} (default eval: held out)")
+
+
+def check_layouts(layouts: str) -> None:
+  """A one-line error unless `layouts` names a pool of `SPLITS`."""
+  if layouts not in SPLITS:
+    raise UserError(f"unknown layout pool {layouts!r}; valid pools: {', '.join(SPLITS)}")
+
+
+def _parse(argv: list[str]) -> argparse.Namespace:
+  p = argparse.ArgumentParser(prog="python -m experiments.paths",
+                              description=__doc__.splitlines()[0])
+  add_run_arguments(p)
+  p.add_argument("--episodes", type=int, default=4)
+  p.add_argument("--seed", type=int, default=0, help="seeds the episodes' reset keys")
   p.add_argument("--out", default=None, help="PNG to write (default: in RUN_DIR)")
   args = p.parse_args(argv)
   if args.episodes < 1:
     raise UserError(f"--episodes must be at least 1, got {args.episodes}")
-  if args.layouts not in SPLITS:
-    raise UserError(f"unknown layout pool {args.layouts!r}; valid pools: {', '.join(SPLITS)}")
+  check_layouts(args.layouts)
   return args
 
 
