@@ -32,10 +32,12 @@ comparison: each seed's steps to 50% against its baseline's; per seed: every arm
 `--pack OUT` also writes `NAME-runs.tgz` (every run without checkpoints and TensorBoard files,
 and the logs) and `NAME-sources.tgz` (the arms other arms transfer from, with their newest
 checkpoint: a complete source without its optimiser states, for transfers only, a third of the
-size; an incomplete one whole, to resume) to OUT, each split into `.partN` files under
-`PACK_LIMIT` bytes when larger.
-`--unpack` restores such archives under ROOT (runs already there are kept), so a later call on a
-fresh machine resumes and transfers from them.
+size; an incomplete one whole, to resume) and `NAME-resume.tgz` (every other incomplete arm whole
+with its newest checkpoint) to OUT, each split into `.partN` files under `PACK_LIMIT` bytes when
+larger.
+`--unpack` restores such archives under ROOT (runs already there are kept; a run in `-runs.tgz`
+and in another archive comes from the other, with its checkpoint), so a later call on a fresh
+machine resumes and transfers from them.
 """
 
 from __future__ import annotations
@@ -833,6 +835,18 @@ def _add_runs(tasks: tuple[Task, ...], name: str) -> Callable[[tarfile.TarFile],
   return add
 
 
+def _add_resumable(tasks: tuple[Task, ...], name: str) -> Callable[[tarfile.TarFile], None]:
+  """Adds each incomplete arm whole with its newest checkpoint (no TensorBoard files), so that
+  a later call on a fresh machine resumes it."""
+  from hrljax.run import checkpoint
+
+  def add(tar: tarfile.TarFile) -> None:
+    for t in tasks:
+      newest = checkpoint.latest_update(os.path.join(t.run_dir, CHECKPOINT_DIR))
+      tar.add(t.run_dir, f"{name}/{t.arm}", filter=_without(("tensorboard",), str(newest)))
+  return add
+
+
 def _add_sources(tasks: tuple[Task, ...], name: str,
                  log: Callable[[str], None]) -> Callable[[tarfile.TarFile], None]:
   """Adds each source arm with its newest checkpoint: a complete one as a transfer-only copy
@@ -849,46 +863,63 @@ def _add_sources(tasks: tuple[Task, ...], name: str,
         log(f"pack: source {t.arm} (complete) for transfers only, update {update} without "
             f"its optimiser states")
         continue
-      newest = checkpoint.latest_update(os.path.join(t.run_dir, CHECKPOINT_DIR))
-      tar.add(t.run_dir, f"{name}/{t.arm}", filter=_without(("tensorboard",), str(newest)))
+      _add_resumable((t,), name)(tar)
   return add
+
+
+def _has_checkpoint(task: Task) -> bool:
+  return os.path.isdir(os.path.join(task.run_dir, CHECKPOINT_DIR))
+
+
+def _pack_archive(path: str, add: Callable[[tarfile.TarFile], None], files: list[str],
+                  what: str, log: Callable[[str], None]) -> None:
+  """Writes one archive of `pack` and appends its files to `files`, unless that would make
+  them more than `PACK_FILES`: then it is removed, saying so."""
+  parts = write_archive(path, add)
+  if len(files) + len(parts) > PACK_FILES:
+    for p in parts:
+      os.remove(p)
+    log(f"pack: {what} need {len(parts)} files, more than the {PACK_FILES} a pack holds with "
+        f"the others; left out")
+  else:
+    files += parts
 
 
 def pack(study: Study, tasks: tuple[Task, ...], report_dir: str, out: str,
          log: Callable[[str], None] = print) -> list[str]:
-  """Writes the report files, `NAME-runs.tgz` and `NAME-sources.tgz` (source arms that have
-  a checkpoint) to `out`, at most `PACK_FILES` files; returns them. Sources that would need
-  more files are left out, saying so."""
+  """Writes the report files, `NAME-runs.tgz`, `NAME-sources.tgz` (source arms that have a
+  checkpoint) and `NAME-resume.tgz` (the other arms that are incomplete and have one) to `out`,
+  at most `PACK_FILES` files; returns them. Archives that would need more files are left out,
+  saying so."""
   os.makedirs(out, exist_ok=True)
   files = []
   for name in REPORT_FILES:
     files.append(shutil.copy(os.path.join(report_dir, name), os.path.join(out, name)))
   files += write_archive(os.path.join(out, f"{study.name}-runs.tgz"),
                          _add_runs(tasks, study.name))
-  sources = tuple(t for t in tasks if t.arm in study.sources
-                  and os.path.isdir(os.path.join(t.run_dir, CHECKPOINT_DIR)))
+  sources = tuple(t for t in tasks if t.arm in study.sources and _has_checkpoint(t))
   if sources:
-    parts = write_archive(os.path.join(out, f"{study.name}-sources.tgz"),
-                          _add_sources(sources, study.name, log))
-    if len(files) + len(parts) > PACK_FILES:
-      for p in parts:
-        os.remove(p)
-      log(f"pack: the sources need {len(parts)} files, more than the {PACK_FILES} a pack "
-          f"holds with the others; left out")
-    else:
-      files += parts
+    _pack_archive(os.path.join(out, f"{study.name}-sources.tgz"),
+                  _add_sources(sources, study.name, log), files, "the sources", log)
+  resumable = tuple(t for t in tasks if t.arm not in study.sources and _has_checkpoint(t)
+                    and status(t) == INCOMPLETE)
+  if resumable:
+    _pack_archive(os.path.join(out, f"{study.name}-resume.tgz"),
+                  _add_resumable(resumable, study.name), files, "the incomplete arms", log)
   for f in files:
     log(f"packed {f} ({os.path.getsize(f) / 2**20:.1f} MiB)")
   return files
 
 
 def _archives(paths: Iterable[str]) -> dict[str, list[str]]:
-  """Archive paths grouped with their parts: {'x.tgz': ['x.tgz.part0', 'x.tgz.part1']}."""
+  """Archive paths grouped with their parts: {'x.tgz': ['x.tgz.part0', 'x.tgz.part1']}, the
+  `-runs.tgz` archives (runs without checkpoints) last, so that a run packed also with its
+  checkpoint is restored from that archive."""
   groups: dict[str, list[str]] = {}
   for p in sorted(paths, key=lambda s: [int(t) if t.isdigit() else t
                                         for t in re.split(r"(\d+)", s)]):
     groups.setdefault(re.sub(r"\.part\d+$", "", p), []).append(p)
-  return groups
+  return dict(sorted(groups.items(), key=lambda kv: kv[0].endswith("-runs.tgz")))
 
 
 def unpack(paths: Iterable[str], root: str, log: Callable[[str], None] = print) -> list[str]:

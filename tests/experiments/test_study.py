@@ -499,6 +499,7 @@ def test_a_tiny_study_end_to_end(tmp_path, capsys):
   assert json.load(open(os.path.join(source, "summary.json")))["env_steps"] == 80
   assert checkpoint.latest_update(os.path.join(source, "checkpoints")) == 1
   assert not os.path.exists(moved)
+  _check_resume_pack(tmp_path, tasks, opts)
   # 2. No limit: both resume to the end and the transfer runs.
   out = study.schedule(tasks, study.in_process, 1, Budget(), log=lines.append)
   assert out == {"source": COMPLETE, "scratch": COMPLETE, "moved": COMPLETE}
@@ -521,6 +522,24 @@ def test_a_tiny_study_end_to_end(tmp_path, capsys):
   assert {p: t for p, t in after.items() if "/report/" not in p} == before
   _check_report(tmp_path, source, moved)
   _check_pack(tmp_path / "pack", source)
+
+
+def _check_resume_pack(tmp_path, tasks, opts: Options) -> None:
+  """Packed after the first call, both incomplete train arms come with their checkpoint (the
+  source in the sources' archive, scratch in the resume archive) and unpack resumable on a
+  fresh root, although `-runs.tgz` holds them too (without checkpoints)."""
+  report, out, new = (str(tmp_path / d) for d in ("report1", "pack1", "new1"))
+  study.write_report(TINY, tasks, opts, report)
+  files = study.pack(TINY, tasks, report, out, log=lambda _: None)
+  assert sorted(os.path.basename(f) for f in files) == [
+      "curves.png", "table.json", "table.md", "tiny-resume.tgz", "tiny-runs.tgz",
+      "tiny-sources.tgz"]
+  with tarfile.open(os.path.join(out, "tiny-resume.tgz")) as tar:
+    assert {n.split("/")[1] for n in tar.getnames()} == {"scratch"}
+  archives = sorted(f for f in files if f.endswith(".tgz"))
+  assert study.unpack(archives, new, log=lambda _: None) == ["tiny/scratch", "tiny/source"]
+  for arm in ("scratch", "source"):
+    assert checkpoint.latest_update(os.path.join(new, "tiny", arm, "checkpoints")) == 1
 
 
 def _check_report(tmp_path, source: str, moved: str) -> None:
