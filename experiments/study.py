@@ -589,6 +589,9 @@ def arm_report(task: Task) -> dict:
   cfg = load_config(task.run_dir)
   records = metrics.read(task.run_dir)
   rows = metrics.member_summaries(records, cfg.member_seeds)
+  for row in rows:
+    row["x_curve"] = [[r["env_steps"], r["x_reached"]] for r in metrics.evals(records, row["member"])
+                      if "x_reached" in r]
   summary = read_summary(task.run_dir) or {}
   out.update({"body": cfg.body, "agent": cfg.agent, "seeds": list(cfg.member_seeds),
               "env_steps": max((r["env_steps"] for r in records), default=0),
@@ -598,19 +601,40 @@ def arm_report(task: Task) -> dict:
   return out
 
 
+def x_at_equal_steps(a: list[list[float]], b: list[list[float]]
+                     ) -> tuple[float | None, float | None, float | None]:
+  """Two members' held-out x reached at the same point: the env steps of the earlier of their
+  last evaluations, and each one's last evaluation at or before it.
+
+  Args:
+    a, b: [[env steps, x reached], ...] per evaluation, in order (`arm_report`'s `x_curve`).
+
+  Returns:
+    (env steps, a's x, b's x), or Nones when either has no evaluation.
+  """
+  if not a or not b:
+    return None, None, None
+  at = min(a[-1][0], b[-1][0])
+  last = lambda curve: [x for steps, x in curve if steps <= at][-1]
+  return at, last(a), last(b)
+
+
 def compare(arm: dict, base: dict, c: Comparison) -> dict:
   """Per seed both arms have: steps to 50% of each, their ratio and whether the arm's are at
   most half the baseline's (`experiments.summarize.within_half`: against a baseline that never
-  reached 50%, at most half the env steps it trained)."""
-  mine = {m["seed"]: m["steps_to_50"] for m in arm.get("members", [])}
-  theirs = {m["seed"]: m["steps_to_50"] for m in base.get("members", [])}
+  reached 50%, at most half the env steps it trained), and their x reached at equal env steps
+  (`x_at_equal_steps`), which still tells them apart where neither reached 50%."""
+  mine = {m["seed"]: m for m in arm.get("members", [])}
+  theirs = {m["seed"]: m for m in base.get("members", [])}
   trained = base.get("env_steps", 0)
   rows = []
   for seed in [s for s in mine if s in theirs]:
-    a, b = mine[seed], theirs[seed]
+    a, b = mine[seed]["steps_to_50"], theirs[seed]["steps_to_50"]
+    at, xa, xb = x_at_equal_steps(mine[seed].get("x_curve", []), theirs[seed].get("x_curve", []))
     rows.append({"seed": seed, "steps_to_50": a, "baseline_steps_to_50": b,
                  "ratio": a / b if a is not None and b is not None else None,
-                 "half": within_half(a, b, trained), "verdict": half_verdict(a, b, trained)})
+                 "half": within_half(a, b, trained), "verdict": half_verdict(a, b, trained),
+                 "x_at_steps": at, "x_reached": xa, "baseline_x_reached": xb})
   return {"arm": c.arm, "baseline": c.baseline, "per_seed": rows,
           "seeds_half": sum(r["half"] for r in rows), "seeds": len(rows)}
 
@@ -664,6 +688,7 @@ def _arm_row(name: str, r: dict) -> str:
 
 BEHAVIOUR = (("x_reached", "x reached (m)", lambda x: f"{x:.1f}"),
              ("length", "episode length (steps)", lambda x: f"{x:.0f}"),
+             ("fall_share", "ended by a fall", _pct),
              ("guide_per_block", "guiding reward per block", lambda x: f"{x:.2f}"),
              ("subgoal_entropy", "HL subgoal entropy (nats)", lambda x: f"{x:.2f}"),
              ("non_east_share", "HL non-east share", _pct))
@@ -680,10 +705,12 @@ def _comparison_rows(c: dict) -> list[str]:
   rows = []
   for r in c["per_seed"]:
     ratio = "-" if r["ratio"] is None else f"{r['ratio']:.2f}"
+    x = ("-" if r.get("x_at_steps") is None else
+         f"{r['x_reached']:.1f} / {r['baseline_x_reached']:.1f} at {fmt_steps(r['x_at_steps'])}")
     rows.append(f"| {c['arm']} | {c['baseline']} | {r['seed']} | {fmt_steps(r['steps_to_50'])} "
-                f"| {fmt_steps(r['baseline_steps_to_50'])} | {ratio} | {r['verdict']} |")
+                f"| {fmt_steps(r['baseline_steps_to_50'])} | {ratio} | {r['verdict']} | {x} |")
   rows.append(f"| **{c['arm']}** | **{c['baseline']}** | all | | | | "
-              f"**{c['seeds_half']} of {c['seeds']} seeds** |")
+              f"**{c['seeds_half']} of {c['seeds']} seeds** | |")
   return rows
 
 
@@ -719,7 +746,8 @@ def markdown(data: dict) -> str:
   lines += ["", "### What the walkers and the HLs do, at the last evaluation", "",
             "Mean [min, max] over members: the furthest x of a held-out episode (start 0, "
             "goal at the arena's end), its length (it ends at the time limit, on success or "
-            "on a fall), the guiding reward per block in the run's own form, and the greedy "
+            "on a fall), the share of episodes that ended by a fall (the walker's bounds: "
+            "the Ant's torso too low, too high or flipped), the guiding reward per block in the run's own form, and the greedy "
             "HL's choices over the episodes' blocks (uniform: 2.08 nats; non-east: none of "
             "south-east, east, north-east).", "",
             f"| arm | {' | '.join(h for _, h, _ in BEHAVIOUR)} |",
@@ -727,8 +755,11 @@ def markdown(data: dict) -> str:
             *(_behaviour_row(name, r) for name, r in data["arms"].items())]
   if data["comparisons"]:
     lines += ["", "### Comparisons: steps to 50% held-out success, seed by seed", "",
-              "| arm | baseline | seed | arm's steps | baseline's steps | ratio | <= 0.5x |",
-              "|---|---|---:|---:|---:|---:|---|"]
+              "x reached (m): the arm's / the baseline's held-out x at the same env steps "
+              "(the earlier of their last evaluations).", "",
+              "| arm | baseline | seed | arm's steps | baseline's steps | ratio | <= 0.5x "
+              "| x reached (m), arm / baseline |",
+              "|---|---|---:|---:|---:|---:|---|---|"]
     for c in data["comparisons"]:
       lines += _comparison_rows(c)
   lines += ["", "### Per seed: steps to 50% / final held-out success", "", *_seed_rows(data)]

@@ -11,8 +11,8 @@ stream (`hrljax.envs.arena.SPLITS`). With the run's own `eval_envs` as `episodes
 'eval' line is the run's last evaluation, exactly (the same keys); the gap between 'eval' and
 'fresh' says how much the held-out curve owes to its pool.
 
-Printed per pool and member: success with its 95% Wilson interval, return, x reached, the HL's
-non-east share and its agreement with the scripted HL (`rule_agreement`); then the population's
+Printed per pool and member: success with its 95% Wilson interval, return, x reached, the share
+of episodes that ended by a fall, the HL's non-east share and its agreement with the scripted HL (`rule_agreement`); then the population's
 mean and range. Written (atomically) to `RUN/evaluations/update-<u>-episodes-<n>.json`, pools
 evaluated before at that update and episode count kept, or to `--out`.
 """
@@ -41,7 +41,7 @@ from hrljax.run.rundir import load_population
 
 EVALUATIONS_DIR = "evaluations"
 """Folder of a run's evaluations, one JSON file per update and episode count."""
-SHOWN = ("return", "x_reached", "non_east_share", "rule_agreement")
+SHOWN = ("return", "x_reached", "fall_share", "non_east_share", "rule_agreement")
 """Scalars printed beside success (every scalar is written)."""
 
 

@@ -21,7 +21,7 @@ from hrljax.hrl.acting import Actor, make_actor
 from hrljax.hrl.agent import LevelParams
 from hrljax.hrl.config import N_SUBGOALS, TrainConfig
 from hrljax.hrl.losses import PPOTerms
-from hrljax.hrl.rollout import Block, Carry, Rollout
+from hrljax.hrl.rollout import Block, Carry, LLStep, Rollout
 
 
 @struct.dataclass
@@ -91,6 +91,7 @@ class EvalMetrics:
     rule_blocks: (E,) how many of the episode's blocks asked for the subgoal the scripted HL
       (`hrljax.hrl.scripted`, the next wall's gap) would have asked for from the same input
       (flat agents: 0).
+    fell: (E,) whether the episode ended by the walker's own bounds (`ended_by_fall`).
   """
 
   episode_return: jax.Array
@@ -100,6 +101,22 @@ class EvalMetrics:
   subgoal_counts: jax.Array
   guide_per_block: jax.Array
   rule_blocks: jax.Array
+  fell: jax.Array
+
+
+def ended_by_fall(s: LLStep) -> jax.Array:
+  """Whether each env's episode ended by the walker's bounds (the Ant's torso too low, above
+  its height bound or flipped), not by success, the time limit or unstable physics.
+
+  Args:
+    s: the episode's LL steps, every field (T, ..., E) with the env axis last (an evaluation's
+      [blocks, k, E]).
+
+  Returns:
+    (E,) bool.
+  """
+  ended = s.terminated & s.valid & ~s.success & ~s.unstable
+  return jnp.any(ended.reshape(-1, ended.shape[-1]), axis=0)
 
 
 def _zero_terms() -> PPOTerms:
@@ -297,7 +314,8 @@ class Trainer:
                                        else jnp.zeros_like(chosen[0])),
                        guide_per_block=jnp.sum(s.guide_reward, axis=(0, 1)) / n_ran,
                        rule_blocks=(jnp.sum(agrees, axis=0) if self.actor.spec.hierarchical
-                                    else jnp.zeros_like(n_ran)))
+                                    else jnp.zeros_like(n_ran)),
+                       fell=ended_by_fall(s))
 
 
 def fresh_params(actor: Actor, env: CorridorEnv,

@@ -106,7 +106,8 @@ def eval_scalars(ev, i: int) -> dict[str, float]:
   counter-clockwise), the entropy of that histogram (nats; log 8 = 2.08 is uniform), the share
   of blocks asking for a direction that is not east-pointing, the share asking for what the
   scripted HL would (`rule_agreement`: whether the HL steers to the gaps), the guiding reward
-  per block and the x reached (means over envs)."""
+  per block, the x reached and the share of episodes that ended by a fall (`fall_share`:
+  `hrljax.hrl.trainer.ended_by_fall`) (means over envs)."""
   counts = ev.subgoal_counts[i].sum(axis=0)
   share = counts / max(counts.sum(), 1)
   nonzero = share[share > 0]
@@ -115,7 +116,8 @@ def eval_scalars(ev, i: int) -> dict[str, float]:
          "length": float(np.mean(ev.length[i])),
          "return_std": float(np.std(ev.episode_return[i])),
          "x_reached": float(np.mean(ev.x_reached[i])),
-         "guide_per_block": float(np.mean(ev.guide_per_block[i]))}
+         "guide_per_block": float(np.mean(ev.guide_per_block[i])),
+         "fall_share": float(np.mean(ev.fell[i]))}
   if counts.sum():
     out.update({f"subgoal_{j}": float(v) for j, v in enumerate(share)})
     out["subgoal_entropy"] = float(-np.sum(nonzero * np.log(nonzero)))

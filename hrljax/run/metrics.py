@@ -73,10 +73,11 @@ def first_reaching(records: list[dict], level: float) -> int | None:
   return next((r["env_steps"] for r in records if r["success"] >= level), None)
 
 
-FINAL_FIELDS = ("return", "success", "length", "x_reached", "guide_per_block",
+FINAL_FIELDS = ("return", "success", "length", "x_reached", "fall_share", "guide_per_block",
                 "subgoal_entropy", "non_east_share", "rule_agreement")
-"""What a member summary keeps of its last evaluation: each field its record has (the HL's
-subgoal entropy, non-east share and rule agreement: HL runs since each was recorded);
+"""What a member summary keeps of its last evaluation: each field its record has (the share of
+episodes ended by a fall: runs since it was recorded; the HL's subgoal entropy, non-east share
+and rule agreement: HL runs since each was recorded);
 `aggregate` gives each over members as `final_<field>`."""
 
 

@@ -438,9 +438,9 @@ def test_report_of_hand_written_runs(tmp_path):
   assert "| scratch | train | damaged-ball | hrl | complete | 300,000 of 300,000 | 300k " \
          "[300k, 300k], 1 of 2 | never (0 of 2) |" in text
   assert "| late | train | - | - | not started | 0 | - | - | - | - |" in text
-  assert "| moved | scratch | 1 | 200k | 300k | 0.67 | no |" in text
-  assert "| moved | scratch | 0 | 100k | never | - | yes |" in text
-  assert "| **moved** | **scratch** | all | | | | **1 of 2 seeds** |" in text
+  assert "| moved | scratch | 1 | 200k | 300k | 0.67 | no | 4.5 / 9.0 at 300k |" in text
+  assert "| moved | scratch | 0 | 100k | never | - | yes | 13.5 / 4.5 at 300k |" in text
+  assert "| **moved** | **scratch** | all | | | | **1 of 2 seeds** | |" in text
   assert "| 1 | 200k / 100% | 300k / 50% | 200k / 25% | - |" in text
   assert "| moved | 9.0 [4.5, 13.5] | 10 [10, 10] | - | - | - |" in text  # HL fields unrecorded
   assert "| late | - | - | - | - | - |" in text
@@ -613,7 +613,17 @@ def test_a_baseline_that_never_reached_50_is_beaten_in_half_only_within_half_its
   c = study.compare(arm, base, Comparison("frozen", "scratch"))
   assert [r["half"] for r in c["per_seed"]] == [True, False, False] and c["seeds_half"] == 1
   rows = study._comparison_rows(c)
-  assert rows[0] == "| frozen | scratch | 0 | 3.28M | never | - | yes |"
-  assert rows[1] == "| frozen | scratch | 1 | never | never | - | no |"
-  assert rows[2] == "| frozen | scratch | 2 | 10.65M | never | - | not shown |"
-  assert rows[3] == "| **frozen** | **scratch** | all | | | | **1 of 3 seeds** |"
+  assert rows[0] == "| frozen | scratch | 0 | 3.28M | never | - | yes | - |"  # no x recorded
+  assert rows[1] == "| frozen | scratch | 1 | never | never | - | no | - |"
+  assert rows[2] == "| frozen | scratch | 2 | 10.65M | never | - | not shown | - |"
+  assert rows[3] == "| **frozen** | **scratch** | all | | | | **1 of 3 seeds** | |"
+
+
+def test_x_reached_is_compared_where_both_have_trained():
+  # The GPU's transfer-ant-ll (2026-12-22): scratch stopped at 30.06M, the frozen HL's arm ran
+  # on to 56.6M with evaluations at other steps: each is read at its last one by 30.06M.
+  frozen = [[0, 0.5], [29_491_200, 11.2], [30_310_400, 11.4], [56_606_720, 17.2]]
+  scratch = [[0, 0.4], [30_064_640, 6.2]]
+  assert study.x_at_equal_steps(frozen, scratch) == (30_064_640, 11.2, 6.2)
+  assert study.x_at_equal_steps(scratch, frozen) == (30_064_640, 6.2, 11.2)
+  assert study.x_at_equal_steps([], scratch) == (None, None, None)

@@ -5,6 +5,7 @@ import os
 import shutil
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -185,3 +186,18 @@ def test_evaluation_records_what_the_hl_asked_for(source_run):
   p = share[share > 0]
   assert record["subgoal_entropy"] == pytest.approx(-np.sum(p * np.log(p)))
   assert record["x_reached"] == pytest.approx(float(np.mean(ev.x_reached[0])))
+  assert record["fall_share"] == 0.0 and not np.any(ev.fell)  # a ball has no bounds to leave
+
+
+def test_an_episode_ended_by_a_fall_is_told_from_success_time_limit_and_instability():
+  """Four envs, two blocks of two steps: env 0 falls on step 3 (and a later step, no longer
+  valid, is flagged terminated too), env 1 succeeds, env 2 runs to its time limit, env 3's
+  physics went unstable."""
+  from types import SimpleNamespace
+  from hrljax.hrl.trainer import ended_by_fall
+  shape = (2, 2, 4)
+  flag = lambda *cells: np.isin(np.arange(16).reshape(shape), cells)
+  s = SimpleNamespace(terminated=jnp.asarray(flag(8, 12, 5, 15)), success=jnp.asarray(flag(5)),
+                      unstable=jnp.asarray(flag(15)),
+                      valid=jnp.asarray(~flag(12, 9, 13)))  # env 0 after step 3, env 1 after 2
+  np.testing.assert_array_equal(ended_by_fall(s), [True, False, False, False])
