@@ -159,6 +159,12 @@ SOFT_K20_ANT = ("--ll-fall-reward", FALL_REWARD)
 SCRIPTED_SOFT_K20 = (*PROGRESS, *BLOCK, *SOFT_BOUNDARY, *LONG_BLOCKS)
 """`SOFT_K20`'s LL settings without its HL entropy schedule, for the scripted HL (it has none
 to train)."""
+EPISODE_LL = ("--ll-discount-mode", "constant", "--ll-boundary-discount", "0",
+              "--guide-form", "average")
+"""The default LL under the soft source's HL: its discount runs over the whole episode, so that
+a fall costs the LL every later guiding reward, and its guiding reward is Eq. (1). On the GPU
+(results/transfer-ant-ll-gpu-h200-2026-12-22) the soft settings' ant LLs ended 84-98% of their
+held-out episodes by leaping above 1 m or flipping, under every HL."""
 
 
 def transfer_ant_ll() -> Study:
@@ -183,6 +189,12 @@ def transfer_ant_ll() -> Study:
           _train("scratch-soft-k20-fall", "ant", ANT_DESTINATION, *SOFT_K20, *SOFT_K20_ANT),
           _train("scripted-soft-k20-fall", "ant", ANT_DESTINATION, *SCRIPTED, *SCRIPTED_SOFT_K20,
                  *SOFT_K20_ANT))
+  episode = (_transfer("frozen-soft-k20-episode", "source-soft-k20", "ball", "ant",
+                       ANT_DESTINATION, *FROZEN_FRESH, *EPISODE_LL, *SOFT_K20_ANT),
+             _train("scratch-soft-k20-episode", "ant", ANT_DESTINATION, *SOFT_K20, *EPISODE_LL,
+                    *SOFT_K20_ANT),
+             _train("scripted-k20-episode", "ant", ANT_DESTINATION, *SCRIPTED, *LONG_BLOCKS,
+                    *SOFT_K20_ANT))
   return Study("transfer-ant-ll",
                "Ball -> ant with a frozen HL: the scripted HL that steers to the gaps (can the "
                "ant LL follow an HL that navigates, and does it beat scratch?); the default "
@@ -193,11 +205,17 @@ def transfer_ant_ll() -> Study:
                "the ant from scratch. Then the HL of hl-navigation's soft 1 s source (the one "
                "that navigates a fresh damaged-ball LL on the CPU) over a fresh ant LL that "
                "pays for falling, against the ant from scratch with the same settings, and the "
-               "scripted HL over an ant LL with those settings.",
-               (*arms, *soft),
-               (*(Comparison(a.name, "scratch") for a in (*arms[3:], *soft[1:])),
+               "scripted HL over an ant LL with those settings. Last, the same three with the "
+               "default LL (its discount over the whole episode, Eq. (1)'s guiding reward) "
+               "under the 1 s subgoals: does a fall that costs every later reward stop the "
+               "ant LL's leaps and flips?",
+               (*arms, *soft, *episode),
+               (*(Comparison(a.name, "scratch") for a in (*arms[3:], *soft[1:], *episode)),
                 Comparison("frozen-soft-k20-fall", "scratch-soft-k20-fall"),
-                Comparison("scripted-soft-k20-fall", "scratch-soft-k20-fall")), EVAL_10)
+                Comparison("scripted-soft-k20-fall", "scratch-soft-k20-fall"),
+                Comparison("frozen-soft-k20-episode", "scratch-soft-k20-episode"),
+                Comparison("scripted-k20-episode", "scratch-soft-k20-episode"),
+                Comparison("frozen-soft-k20-episode", "frozen-soft-k20-fall")), EVAL_10)
 
 
 HL_SOURCES = (("source", ()), ("source-progress", PROGRESS), ("source-explore", EXPLORE),

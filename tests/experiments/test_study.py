@@ -130,6 +130,17 @@ def test_every_study_resolves_through_the_real_parsers(tmp_path, monkeypatch, ar
   assert configio.differences(configs["transfer-ant-ll"]["scripted-soft-k20-fall"],
                               configs["transfer-ant-ll"]["scratch-soft-k20-fall"]) == [
                                   "agent", "hl.entropy_cost", "hl.entropy_cost_final"]
+  # the default LL under the soft HL: the same ant runs but for the LL's discount and reward form
+  episode = configs["transfer-ant-ll"]["frozen-soft-k20-episode"]
+  assert (episode.k, episode.ll_discount_mode, episode.ll_boundary_discount,
+          episode.guide_form, episode.ll_fall_reward) == (20, "constant", 0.0, "average", -1.0)
+  assert configio.differences(episode, soft) == ["guide_form", "ll_boundary_discount",
+                                                 "ll_discount_mode"]
+  assert configio.differences(configs["transfer-ant-ll"]["scratch-soft-k20-episode"],
+                              episode) == ["freeze_hl"]
+  assert configio.differences(configs["transfer-ant-ll"]["scripted-k20-episode"],
+                              configs["transfer-ant-ll"]["scratch-soft-k20-episode"]) == [
+                                  "agent", "hl.entropy_cost", "hl.entropy_cost_final"]
 
 
 def test_tiny_flags_make_the_tiny_config(tmp_path):
