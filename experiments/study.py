@@ -201,7 +201,10 @@ class Options:
     seeds: the population's seeds.
     arena: the arena name the budgets (and train arms) use.
     root: the folder that holds every study's folder.
-    steps: env steps per member for every arm instead of its own (tests).
+    steps: env steps per member instead of the arms' own.
+    steps_arms: the arms `steps` applies to (None: every arm); the others, the sources of a
+      call's `--only` arms among them, keep their own budgets, so that they are judged complete
+      by those.
     args: flags every arm gets last (override the study's).
   """
 
@@ -209,6 +212,7 @@ class Options:
   arena: str = "short"
   root: str = "runs/studies"
   steps: int | None = None
+  steps_arms: frozenset[str] | None = None
   args: tuple[str, ...] = ()
 
 
@@ -250,7 +254,7 @@ def arm_steps(arm: Arm, opts: Options) -> int:
   Raises:
     UserError: when the arm has no budget for that arena.
   """
-  if opts.steps is not None:
+  if opts.steps is not None and (opts.steps_arms is None or arm.name in opts.steps_arms):
     return opts.steps
   if opts.arena not in arm.steps:
     raise UserError(f"arm {arm.name} has no step budget for the {opts.arena} arena")
@@ -1000,7 +1004,9 @@ def parse(argv: list[str]) -> argparse.Namespace:
   p.add_argument("--root", default="runs/studies")
   p.add_argument("--jobs", type=int, default=None, help="arms at once (default: 1 on a CPU, "
                  "in this process; 4 on a GPU, one process each)")
-  p.add_argument("--steps", type=int, default=None, help="env steps per member for every arm")
+  p.add_argument("--steps", type=int, default=None,
+                 help="env steps per member for every arm (with --only: for those arms; the "
+                 "others, their sources among them, keep their own budgets)")
   p.add_argument("--args", default="", help="flags every arm gets, e.g. '--num-envs 1024'")
   p.add_argument("--out", default=None, help="the report's folder (default ROOT/NAME/report)")
   p.add_argument("--pack", default=None, metavar="OUT_DIR")
@@ -1025,15 +1031,24 @@ def resolve(name: str | None, studies: Mapping[str, Study]) -> Study:
   return studies[name]
 
 
-def _selected(study: Study, tasks: tuple[Task, ...], only: str | None) -> tuple[Task, ...]:
+def only_arms(study: Study, only: str | None) -> frozenset[str] | None:
+  """The arms of `--only` (comma-separated), or None for every arm.
+
+  Raises:
+    UserError: naming the study's arms, when one is not among them.
+  """
   if only is None:
-    return tasks
+    return None
   names = [n.strip() for n in only.split(",") if n.strip()]
   unknown = [n for n in names if n not in {a.name for a in study.arms}]
   if unknown:
     raise UserError(f"unknown arm(s) {', '.join(unknown)} of {study.name}; arms: "
                     f"{', '.join(a.name for a in study.arms)}")
-  return tuple(t for t in tasks if t.arm in names)
+  return frozenset(names)
+
+
+def _selected(tasks: tuple[Task, ...], names: frozenset[str] | None) -> tuple[Task, ...]:
+  return tasks if names is None else tuple(t for t in tasks if t.arm in names)
 
 
 def _check_options(args: argparse.Namespace) -> None:
@@ -1076,12 +1091,14 @@ def main(argv: list[str], studies: Mapping[str, Study] | None = None) -> int:
   jobs = args.jobs if args.jobs is not None else (4 if gpu else 1)
   if jobs < 1:
     raise UserError(f"--jobs must be at least 1, got {jobs}")
+  names = only_arms(study, args.only)
   opts = Options(seeds=tuple(args.seeds), arena=args.arena or ("full" if gpu else "short"),
-                 root=args.root, steps=args.steps, args=tuple(shlex.split(args.args)))
+                 root=args.root, steps=args.steps, steps_arms=names,
+                 args=tuple(shlex.split(args.args)))
   _check_options(args)
   tasks = plan(study, opts)
   _check_train_flags(tasks, opts.arena == "full" if gpu is None else gpu)
-  selected = _selected(study, tasks, args.only)
+  selected = _selected(tasks, names)
   if args.unpack:
     unpack(args.unpack, opts.root)
   outcome = {}

@@ -638,3 +638,20 @@ def test_x_reached_is_compared_where_both_have_trained():
   assert study.x_at_equal_steps(frozen, scratch) == (30_064_640, 11.2, 6.2)
   assert study.x_at_equal_steps(scratch, frozen) == (30_064_640, 6.2, 11.2)
   assert study.x_at_equal_steps([], scratch) == (None, None, None)
+
+
+def test_steps_given_with_only_leave_the_other_arms_budgets_alone(tmp_path):
+  # The GPU's transfer-ant-ll call of 2026-12-22: `--only <transfer>,<scratch> --steps 30M` judged
+  # their 24M source (its own budget 12M) by 30M, so it read as incomplete and the transfer waited.
+  root = str(tmp_path)
+  _fake_run(os.path.join(root, "tiny"), "source", "ball", (0, 1), [(0, 0, 1, 1)] * 2)  # 300k
+  names = study.only_arms(TINY, "moved, scratch")
+  assert names == {"moved", "scratch"}
+  opts = Options(seeds=(0, 1), root=root, steps=400_000, steps_arms=names)
+  tasks = study.plan(TINY, opts)
+  assert {t.arm: t.steps for t in tasks} == {"source": 160, "moved": 400_000, "scratch": 400_000}
+  assert study.status(tasks[0]) == COMPLETE
+  every = study.plan(TINY, dataclasses.replace(opts, steps_arms=None))
+  assert {t.steps for t in every} == {400_000} and study.status(every[0]) == INCOMPLETE
+  with pytest.raises(UserError, match="unknown arm.s. late of tiny; arms: source, moved, scratch"):
+    study.only_arms(TINY, "moved,late")
