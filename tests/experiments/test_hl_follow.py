@@ -17,6 +17,7 @@ from experiments import hl_follow
 from hrljax.envs import arena, make_config
 from hrljax.run import loop
 from hrljax.run.errors import cli
+from tests.cli_errors import one_line_error
 from tests.run.conftest import POPULATION_SEEDS, tiny_config
 
 ENV = make_config("short")
@@ -116,10 +117,7 @@ def test_cli_follows_every_members_hl_and_writes_json(run_dir, tmp_path, capsys)
 
 
 def _error(argv, capsys) -> str:
-  assert cli(hl_follow.main, argv) == 2
-  err = capsys.readouterr().err
-  assert err.count("\n") == 1 and err.startswith("error: ")
-  return err
+  return one_line_error(hl_follow.main, argv, capsys)
 
 
 def test_bad_input_is_one_line_and_exit_2(run_dir, tmp_path, capsys):

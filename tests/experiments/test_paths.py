@@ -24,6 +24,7 @@ from hrljax.hrl.rollout import Carry
 from hrljax.policy import Policy, load_policy
 from hrljax.run import loop, rundir
 from hrljax.run.errors import cli
+from tests.cli_errors import one_line_error
 from tests.run.conftest import POPULATION_SEEDS as SEEDS
 from tests.run.conftest import tiny_config
 
@@ -181,10 +182,7 @@ def test_an_episode_ends_at_its_last_alive_step_and_flat_agents_get_no_arrows():
 
 
 def _error(argv, capsys) -> str:
-  assert cli(paths.main, argv) == 2
-  err = capsys.readouterr().err
-  assert err.count("\n") == 1 and err.startswith("error: ")
-  return err
+  return one_line_error(paths.main, argv, capsys)
 
 
 def test_bad_input_is_one_line_and_exit_2(run_dir, tmp_path, capsys):

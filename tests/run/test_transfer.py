@@ -18,6 +18,7 @@ from hrljax.policy import load_policy
 from hrljax.run import configio, rundir, source
 from hrljax.run.errors import cli
 
+from tests.cli_errors import one_line_error
 from tests.run.conftest import POPULATION_SEEDS, tiny_config
 
 
@@ -28,10 +29,7 @@ def _same(a, b) -> bool:
 
 
 def _error(argv, capsys) -> str:
-  assert cli(transfer.main, argv) == 2
-  err = capsys.readouterr().err.strip()
-  assert err.startswith("error: ") and "\n" not in err and "Traceback" not in err
-  return err
+  return one_line_error(transfer.main, argv, capsys)
 
 
 def _fake_run(root, name, cfg) -> str:
