@@ -594,8 +594,8 @@ def arm_report(task: Task) -> dict:
   records = metrics.read(task.run_dir)
   rows = metrics.member_summaries(records, cfg.member_seeds)
   for row in rows:
-    row["x_curve"] = [[r["env_steps"], r["x_reached"]] for r in metrics.evals(records, row["member"])
-                      if "x_reached" in r]
+    row["x_curve"] = [[r["env_steps"], r["x_reached"]]
+                      for r in metrics.evals(records, row["member"]) if "x_reached" in r]
   summary = read_summary(task.run_dir) or {}
   out.update({"body": cfg.body, "agent": cfg.agent, "seeds": list(cfg.member_seeds),
               "env_steps": max((r["env_steps"] for r in records), default=0),
@@ -751,9 +751,9 @@ def markdown(data: dict) -> str:
             "Mean [min, max] over members: the furthest x of a held-out episode (start 0, "
             "goal at the arena's end), its length (it ends at the time limit, on success or "
             "on a fall), the share of episodes that ended by a fall (the walker's bounds: "
-            "the Ant's torso too low, too high or flipped), the guiding reward per block in the run's own form, and the greedy "
-            "HL's choices over the episodes' blocks (uniform: 2.08 nats; non-east: none of "
-            "south-east, east, north-east).", "",
+            "the Ant's torso too low, too high or flipped), the guiding reward per block in "
+            "the run's own form, and the greedy HL's choices over the episodes' blocks "
+            "(uniform: 2.08 nats; non-east: none of south-east, east, north-east).", "",
             f"| arm | {' | '.join(h for _, h, _ in BEHAVIOUR)} |",
             "|---|" + "---|" * len(BEHAVIOUR),
             *(_behaviour_row(name, r) for name, r in data["arms"].items())]

@@ -12,9 +12,10 @@ stream (`hrljax.envs.arena.SPLITS`). With the run's own `eval_envs` as `episodes
 'fresh' says how much the held-out curve owes to its pool.
 
 Printed per pool and member: success with its 95% Wilson interval, return, x reached, the share
-of episodes that ended by a fall, the HL's non-east share and its agreement with the scripted HL (`rule_agreement`); then the population's
-mean and range. Written (atomically) to `RUN/evaluations/update-<u>-episodes-<n>.json`, pools
-evaluated before at that update and episode count kept, or to `--out`.
+of episodes that ended by a fall, the HL's non-east share and its agreement with the scripted HL
+(`rule_agreement`); then the population's mean and range. Written (atomically) to
+`RUN/evaluations/update-<u>-episodes-<n>.json`, pools evaluated before at that update and
+episode count kept, or to `--out`.
 """
 
 from __future__ import annotations
