@@ -19,7 +19,11 @@ ANT_DESTINATION = {"short": 3_000_000, "full": 60_000_000}
 EVAL_10 = {"full": ("--eval-every", "10")}
 """Evaluations every 10 updates on the full arena (0.82M env steps at the GPU's 2048 envs)."""
 EVAL_25 = {"full": ("--eval-every", "25")}
-"""Every 25 updates (2.05M env steps) for the ant's long runs, where evaluation costs more."""
+"""Every 25 updates (2.05M env steps) for the ant's long runs, where evaluation costs more: on
+one H100 a 3-member ant population's evaluation (256 envs a member, 1000 steps, one after the
+other) took 3.6-3.9 s against 0.3 s for an update, so evaluating every 10 updates spent 44-46%
+of a call's wall (198 of 445 s; training 158 s, compile 89 s:
+results/transfer-ant-ll-episode-gpu-h100-2026-12-23). Every 25, a 60M-step arm fits one call."""
 
 HL_LL_MODES = (("frozen", "fresh"), ("frozen", "finetune"), ("finetune", "fresh"),
                ("finetune", "finetune"))
@@ -215,7 +219,7 @@ def transfer_ant_ll() -> Study:
                 Comparison("scripted-soft-k20-fall", "scratch-soft-k20-fall"),
                 Comparison("frozen-soft-k20-episode", "scratch-soft-k20-episode"),
                 Comparison("scripted-k20-episode", "scratch-soft-k20-episode"),
-                Comparison("frozen-soft-k20-episode", "frozen-soft-k20-fall")), EVAL_10)
+                Comparison("frozen-soft-k20-episode", "frozen-soft-k20-fall")), EVAL_25)
 
 
 HL_SOURCES = (("source", ()), ("source-progress", PROGRESS), ("source-explore", EXPLORE),

@@ -2,7 +2,8 @@
 
     python -m experiments.study NAME [--seeds 0 1 2 3 4] [--budget-s 540] [--arena short|full]
         [--root runs/studies] [--jobs N] [--steps N] [--args "train flags"] [--out DIR]
-        [--pack OUT_DIR] [--unpack TGZ ...] [--only arm,arm] [--report-only] [--gpu-memory F]
+        [--pack OUT_DIR] [--unpack TGZ ...] [--only arm,arm] [--report-only [--merge ROOT ...]]
+        [--gpu-memory F]
 
 A `Study` is a tuple of `Arm`s: each arm is one population run (one member per seed) of
 `hrljax.train` or of `hrljax.transfer` from another arm's run, in `ROOT/NAME/<arm>`. The
@@ -38,6 +39,10 @@ larger.
 `--unpack` restores such archives under ROOT (runs already there are kept; a run in `-runs.tgz`
 and in another archive comes from the other, with its checkpoint), so a later call on a fresh
 machine resumes and transfers from them.
+`--report-only --merge ROOT2 ...` reports the runs of other seeds of the same study under other
+roots as members of the same arms (no seed twice): a population too large for one call (an ant
+arm of 5 seeds at 60M env steps) runs as seeds 0-2 in one call and 3-4 in another, each under
+its own root, and is reported as one.
 """
 
 from __future__ import annotations
@@ -572,15 +577,30 @@ def _final_line(tasks: tuple[Task, ...], outcome: dict[str, str], log) -> None:
     log(f"all {len(tasks)} arms complete")
 
 
-def _band(records: list[dict], size: int, field: str = "success") -> dict[str, list]:
+def _curve(records: list[dict], member: int, field: str) -> list[list[float]]:
+  """One member's held-out evaluations of `field`: [[env steps, value], ...] in order."""
+  return [[r["env_steps"], r[field]] for r in metrics.evals(records, member) if field in r]
+
+
+def _band(curves: list[list[list[float]]]) -> dict[str, list]:
   """A held-out evaluation field at the evaluation steps every member has recorded it: mean,
-  min and max."""
-  per = [{r["env_steps"]: r[field] for r in metrics.evals(records, i) if field in r}
-         for i in range(size)]
+  min and max.
+
+  Args:
+    curves: per member, [[env steps, value], ...] (`_curve`).
+  """
+  per = [{steps: value for steps, value in c} for c in curves]
   steps = sorted(set.intersection(*(set(p) for p in per))) if per else []
   table = np.array([[p[s] for s in steps] for p in per]).reshape(len(per), len(steps))
   pick = lambda f: f(table, axis=0).tolist() if steps else []
   return {"steps": steps, "mean": pick(np.mean), "min": pick(np.min), "max": pick(np.max)}
+
+
+def _population(rows: list[dict]) -> dict:
+  """What the members' rows (`arm_report`'s) say over all of them: statistics and bands."""
+  return {"aggregate": metrics.aggregate(rows),
+          "curve": _band([r["success_curve"] for r in rows]),
+          "x_curve": _band([r["x_curve"] for r in rows])}
 
 
 def arm_report(task: Task) -> dict:
@@ -594,15 +614,54 @@ def arm_report(task: Task) -> dict:
   records = metrics.read(task.run_dir)
   rows = metrics.member_summaries(records, cfg.member_seeds)
   for row in rows:
-    row["x_curve"] = [[r["env_steps"], r["x_reached"]]
-                      for r in metrics.evals(records, row["member"]) if "x_reached" in r]
+    row["success_curve"] = _curve(records, row["member"], "success")
+    row["x_curve"] = _curve(records, row["member"], "x_reached")
   summary = read_summary(task.run_dir) or {}
   out.update({"body": cfg.body, "agent": cfg.agent, "seeds": list(cfg.member_seeds),
               "env_steps": max((r["env_steps"] for r in records), default=0),
-              "device": summary.get("device"), "members": rows,
-              "aggregate": metrics.aggregate(rows), "curve": _band(records, len(rows)),
-              "x_curve": _band(records, len(rows), "x_reached")})
+              "device": summary.get("device"), "members": rows, **_population(rows)})
   return out
+
+
+def merge_reports(reports: list[dict], arm: str) -> dict:
+  """One arm's reports (`arm_report`) from runs of other seeds (`--merge`) as one population:
+  its members by seed, statistics and bands over all of them; complete when every run is.
+
+  Raises:
+    UserError: when two of the runs hold the same seed, or their bodies or agents differ.
+  """
+  statuses = {r["status"] for r in reports}
+  out = {k: reports[0][k] for k in ("entry", "source", "target_steps")}
+  out["status"] = statuses.pop() if len(statuses) == 1 else INCOMPLETE
+  found = [r for r in reports if "members" in r]
+  if not found:
+    return out
+  seeds = [s for r in found for s in r["seeds"]]
+  twice = sorted({s for s in seeds if seeds.count(s) > 1})
+  if twice:
+    raise UserError(f"arm {arm}: seed(s) {', '.join(map(str, twice))} in more than one of the "
+                    "merged runs")
+  kinds = sorted({f"{r['body']} {r['agent']}" for r in found})
+  if len(kinds) > 1:
+    raise UserError(f"arm {arm}: the merged runs differ in body or agent ({'; '.join(kinds)})")
+  rows = sorted((m for r in found for m in r["members"]), key=lambda m: m["seed"])
+  devices = sorted({r["device"] for r in found if r.get("device")})
+  out.update({"body": found[0]["body"], "agent": found[0]["agent"], "seeds": sorted(seeds),
+              "env_steps": max(r["env_steps"] for r in found),
+              "device": ", ".join(devices) or None, "members": rows, **_population(rows)})
+  return out
+
+
+def tasks_in(study: Study, opts: Options, root: str) -> tuple[Task, ...]:
+  """The study's tasks under `root` (`--merge`'s, and `--root` when merging), each with the
+  seeds its run holds (the options' where it has no run), so that its status is judged by
+  them."""
+  tasks = plan(study, dataclasses.replace(opts, root=root))
+  def own(task: Task) -> Task:
+    if not os.path.isfile(os.path.join(task.run_dir, CONFIG_FILE)):
+      return task
+    return dataclasses.replace(task, seeds=tuple(load_config(task.run_dir).member_seeds))
+  return tuple(own(t) for t in tasks)
 
 
 def x_at_equal_steps(a: list[list[float]], b: list[list[float]]
@@ -643,11 +702,19 @@ def compare(arm: dict, base: dict, c: Comparison) -> dict:
           "seeds_half": sum(r["half"] for r in rows), "seeds": len(rows)}
 
 
-def report_data(study: Study, tasks: tuple[Task, ...], opts: Options) -> dict:
-  """The report of every arm and comparison, from whatever runs exist."""
+def report_data(study: Study, tasks: tuple[Task, ...], opts: Options,
+                merged: tuple[tuple[Task, ...], ...] = ()) -> dict:
+  """The report of every arm and comparison, from whatever runs exist; with `merged` (the
+  same study's tasks under other roots, `tasks_in`) each arm's runs there join its members."""
   arms = {t.arm: arm_report(t) for t in tasks}
+  roots = [study_dir(study, opts)]
+  for other in merged:
+    for t in other:
+      arms[t.arm] = merge_reports([arms[t.arm], arm_report(t)], t.arm)
+    roots.append(os.path.dirname(other[0].run_dir) if other else "")
+  held = sorted({s for r in arms.values() for s in r.get("seeds", [])})
   return {"study": study.name, "description": study.description, "arena": opts.arena,
-          "seeds": list(opts.seeds), "root": study_dir(study, opts),
+          "seeds": held if merged and held else list(opts.seeds), "root": ", ".join(roots),
           "arms": {a.name: arms[a.name] for a in study.arms},
           "comparisons": [compare(arms[c.arm], arms[c.baseline], c) for c in study.comparisons]}
 
@@ -810,11 +877,12 @@ def plot_curves(data: dict, path: str) -> None:
   plt.close(fig)
 
 
-def write_report(study: Study, tasks: tuple[Task, ...], opts: Options, out: str) -> dict:
+def write_report(study: Study, tasks: tuple[Task, ...], opts: Options, out: str,
+                 merged: tuple[tuple[Task, ...], ...] = ()) -> dict:
   """Writes table.md (keeping its hand-written sections), table.json and curves.png to `out`;
-  returns the report's data."""
+  returns the report's data (`report_data`, with `merged`)."""
   os.makedirs(out, exist_ok=True)
-  data = report_data(study, tasks, opts)
+  data = report_data(study, tasks, opts, merged)
   write_markdown(os.path.join(out, "table.md"), markdown(data))
   with open(os.path.join(out, "table.json"), "w") as f:
     json.dump(data, f, indent=2)
@@ -1014,6 +1082,9 @@ def parse(argv: list[str]) -> argparse.Namespace:
                  help="archives of an earlier --pack to restore under ROOT first")
   p.add_argument("--only", default=None, help="run only these arms (comma-separated)")
   p.add_argument("--report-only", action="store_true")
+  p.add_argument("--merge", nargs="+", default=[], metavar="ROOT",
+                 help="with --report-only: the same study's runs of other seeds under these "
+                 "roots join each arm's members in the report")
   p.add_argument("--gpu-memory", type=float, default=GPU_MEMORY,
                  help="share of the GPU's memory the arms' processes split (default 0.9)")
   return p.parse_args(argv)
@@ -1062,6 +1133,11 @@ def _check_options(args: argparse.Namespace) -> None:
   for path, what in ((args.root, "--root"), (args.out, "--out"), (args.pack, "--pack")):
     if path is not None:
       check_writable_dir(path, what)
+  if args.merge and not args.report_only:
+    raise UserError("--merge only reports: give --report-only too")
+  missing = [root for root in args.merge if not os.path.isdir(os.path.join(root, args.name))]
+  if missing:
+    raise UserError(f"--merge: no {args.name} study under {', '.join(missing)}")
 
 
 def _check_train_flags(tasks: tuple[Task, ...], gpu: bool) -> None:
@@ -1107,7 +1183,9 @@ def main(argv: list[str], studies: Mapping[str, Study] | None = None) -> int:
     launch = in_process if jobs == 1 else subprocesses(jobs, memory=args.gpu_memory)
     outcome = schedule(selected, launch, jobs, budget, known={t.arm: t for t in tasks})
   out = args.out or os.path.join(study_dir(study, opts), "report")
-  data = write_report(study, tasks, opts, out)
+  merged = tuple(tasks_in(study, opts, root) for root in args.merge)
+  mine = tasks_in(study, opts, opts.root) if merged else tasks
+  data = write_report(study, mine, opts, out, merged)
   print(markdown(data))
   print(f"report: {out}/{{{','.join(REPORT_FILES)}}}")
   if args.pack:

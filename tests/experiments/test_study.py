@@ -134,6 +134,8 @@ def test_every_study_resolves_through_the_real_parsers(tmp_path, monkeypatch, ar
   episode = configs["transfer-ant-ll"]["frozen-soft-k20-episode"]
   assert (episode.k, episode.ll_discount_mode, episode.ll_boundary_discount,
           episode.guide_form, episode.ll_fall_reward) == (20, "constant", 0.0, "average", -1.0)
+  if arena == "full":  # evaluations cost the ant's calls more than training at every 10 updates
+    assert episode.eval_every == configs["transfer-ant-ll"]["scratch"].eval_every == 25
   assert configio.differences(episode, soft) == ["guide_form", "ll_boundary_discount",
                                                  "ll_discount_mode"]
   assert configio.differences(configs["transfer-ant-ll"]["scratch-soft-k20-episode"],
@@ -456,6 +458,52 @@ def test_report_of_hand_written_runs(tmp_path):
   assert "| moved | 9.0 [4.5, 13.5] | 10 [10, 10] | - | - | - |" in text  # HL fields unrecorded
   assert "| late | - | - | - | - | - |" in text
   assert os.path.getsize(tmp_path / "out" / "curves.png") > 10_000
+
+
+def test_runs_of_other_seeds_under_other_roots_report_as_one_population(tmp_path, capsys):
+  """Seeds 0-1 under one root and seed 2 under another (`--report-only --merge`): each arm's
+  members by seed, its statistics, band and comparisons over all three; a run still
+  incomplete in either makes the arm incomplete. Each root's runs are judged by their own
+  seeds (here not `--seeds`' default)."""
+  first, second = str(tmp_path / "a"), str(tmp_path / "b")
+  for name, body, success in (("source", "ball", [(0, 1, 1, 1), (0, 0, 0.5, 1)]),
+                              ("scratch", "damaged-ball", [(0, 0, 0.25, 0.25), (0, 0, 0, 0.5)]),
+                              ("moved", "damaged-ball", [(0, 0.5, 1, 0.75), (0, 0, 0.5, 0.25)])):
+    _fake_run(os.path.join(first, "rep"), name, body, (0, 1), success)
+  _fake_run(os.path.join(second, "rep"), "source", "ball", (2,), [(0, 0, 1, 1)])
+  _fake_run(os.path.join(second, "rep"), "scratch", "damaged-ball", (2,), [(0, 0, 0, 0)],
+            complete=False)
+  _fake_run(os.path.join(second, "rep"), "moved", "damaged-ball", (2,), [(0.5, 1, 1, 1)])
+  out = tmp_path / "out"
+  argv = ["rep", "--arena", "short", "--jobs", "1", "--root", first,
+          "--report-only", "--merge", second, "--out", str(out)]
+  assert study.main(argv, {"rep": REPORTED}) == 0
+  data = json.load(open(out / "table.json"))
+  moved = data["arms"]["moved"]
+  assert data["seeds"] == [0, 1, 2] and moved["seeds"] == [0, 1, 2]
+  assert [m["seed"] for m in moved["members"]] == [0, 1, 2]
+  assert moved["aggregate"]["steps_to_50"] == {"mean": 100_000, "std": pytest.approx(81_649.66),
+                                              "min": 0, "max": 200_000, "reached": 3}
+  assert moved["curve"]["mean"] == pytest.approx([0.5 / 3, 0.5, 2.5 / 3, 2 / 3])
+  assert moved["curve"]["min"] == [0, 0, 0.5, 0.25] and moved["curve"]["max"] == [0.5, 1, 1, 1]
+  assert moved["status"] == "complete" and data["arms"]["scratch"]["status"] == "incomplete"
+  assert data["arms"]["late"]["status"] == "not started"
+  (c,) = data["comparisons"]
+  assert [(r["seed"], r["steps_to_50"], r["baseline_steps_to_50"]) for r in c["per_seed"]] == [
+      (0, 100_000, None), (1, 200_000, 300_000), (2, 0, None)]
+  text = open(out / "table.md").read()
+  assert f"Runs in `{first}/rep, {second}/rep`" in text
+  assert "| 2 | 200k / 100% | never / 0% | 0 / 100% | - |" in text
+  _fake_run(os.path.join(second, "rep"), "late", "damaged-ball", (1,), [(0, 0, 0, 0)])
+  _fake_run(os.path.join(first, "rep"), "late", "damaged-ball", (0, 1), [(0, 0, 0, 0)] * 2)
+  run = lambda a: study.main(a, {"rep": REPORTED})
+  assert cli(run, argv) == 2
+  assert capsys.readouterr().err.strip().splitlines() == [
+      "error: arm late: seed(s) 1 in more than one of the merged runs"]
+  assert cli(run, argv[:-5] + ["--merge", second]) == 2
+  assert "--merge only reports: give --report-only too" in capsys.readouterr().err
+  assert cli(run, [*argv[:-3], str(tmp_path / "c"), *argv[-2:]]) == 2
+  assert f"--merge: no rep study under {tmp_path / 'c'}" in capsys.readouterr().err
 
 
 def test_archives_over_the_limit_come_in_parts_that_unpack(tmp_path):
