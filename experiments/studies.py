@@ -195,6 +195,8 @@ def transfer_ant_ll() -> Study:
                  *SOFT_K20_ANT))
   episode = (_transfer("frozen-soft-k20-episode", "source-soft-k20", "ball", "ant",
                        ANT_DESTINATION, *FROZEN_FRESH, *EPISODE_LL, *SOFT_K20_ANT),
+             _transfer("finetuned-soft-k20-episode", "source-soft-k20", "ball", "ant",
+                       ANT_DESTINATION, *FINETUNE_FRESH, *EPISODE_LL, *SOFT_K20_ANT),
              _train("scratch-soft-k20-episode", "ant", ANT_DESTINATION, *SOFT_K20, *EPISODE_LL,
                     *SOFT_K20_ANT),
              _train("scripted-k20-episode", "ant", ANT_DESTINATION, *SCRIPTED, *LONG_BLOCKS,
@@ -212,14 +214,16 @@ def transfer_ant_ll() -> Study:
                "scripted HL over an ant LL with those settings. Last, the same three with the "
                "default LL (its discount over the whole episode, Eq. (1)'s guiding reward) "
                "under the 1 s subgoals: does a fall that costs every later reward stop the "
-               "ant LL's leaps and flips?",
+               "ant LL's leaps and flips? And that soft HL finetuned instead of frozen over "
+               "the same LL.",
                (*arms, *soft, *episode),
                (*(Comparison(a.name, "scratch") for a in (*arms[3:], *soft[1:], *episode)),
                 Comparison("frozen-soft-k20-fall", "scratch-soft-k20-fall"),
                 Comparison("scripted-soft-k20-fall", "scratch-soft-k20-fall"),
                 Comparison("frozen-soft-k20-episode", "scratch-soft-k20-episode"),
                 Comparison("scripted-k20-episode", "scratch-soft-k20-episode"),
-                Comparison("frozen-soft-k20-episode", "frozen-soft-k20-fall")), EVAL_25)
+                Comparison("frozen-soft-k20-episode", "frozen-soft-k20-fall"),
+                Comparison("finetuned-soft-k20-episode", "frozen-soft-k20-episode")), EVAL_25)
 
 
 HL_SOURCES = (("source", ()), ("source-progress", PROGRESS), ("source-explore", EXPLORE),

@@ -134,6 +134,8 @@ def test_every_study_resolves_through_the_real_parsers(tmp_path, monkeypatch, ar
   episode = configs["transfer-ant-ll"]["frozen-soft-k20-episode"]
   assert (episode.k, episode.ll_discount_mode, episode.ll_boundary_discount,
           episode.guide_form, episode.ll_fall_reward) == (20, "constant", 0.0, "average", -1.0)
+  assert configio.differences(configs["transfer-ant-ll"]["finetuned-soft-k20-episode"],
+                              episode) == ["freeze_hl"]
   if arena == "full":  # evaluations cost the ant's calls more than training at every 10 updates
     assert episode.eval_every == configs["transfer-ant-ll"]["scratch"].eval_every == 25
   assert configio.differences(episode, soft) == ["guide_form", "ll_boundary_discount",
