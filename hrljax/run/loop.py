@@ -194,8 +194,10 @@ def _start_state(cfg: TrainConfig, fns: Compiled, ckpt_dir: str, resume: bool,
 def _summary(run_dir: str, cfg: TrainConfig, updates: int, wall: float, timed: int,
              train_time: float, first_call: float | None,
              last_eval: list[dict[str, float]],
-             compiled_with: dict[str, Any] | None) -> dict[str, Any]:
-  """The run's summary: per member and over the population (see `population_summary`)."""
+             compiled_with: dict[str, Any] | None,
+             spent: dict[str, float] | None = None) -> dict[str, Any]:
+  """The run's summary: per member and over the population (see `population_summary`), and
+  where this call's wall time went (`spent`: seconds by activity, `_Report.spent`)."""
   per_update = cfg.steps_per_update
   members = metrics.member_summaries(metrics.read(run_dir), cfg.member_seeds)
   for m, ev in zip(members, last_eval):
@@ -209,6 +211,7 @@ def _summary(run_dir: str, cfg: TrainConfig, updates: int, wall: float, timed: i
           "train_steps_per_sec": rate,
           "population_steps_per_sec": rate * cfg.population_size if rate else None,
           "first_update_seconds": first_call, "compile": compiled_with,
+          "seconds": spent or {},
           "final_eval": metrics.mean_of(last_eval), "members": members,
           "aggregate": metrics.aggregate(members)}
 
@@ -326,9 +329,11 @@ class _Report:
     self.window, self.last_eval = _Window(size), [{} for _ in range(size)]
     self.shown = {"ret": float("nan"), "succ": float("nan")}
     self.train_time, self.first_call = 0.0, None
+    self.eval_time, self.evaluations, self.checkpoint_time = 0.0, 0, 0.0
 
   def evaluate(self, state: TrainState, u: int) -> None:
     """Evaluates every member at update `u`: records, the curve, one line; a new window."""
+    t0 = time.time()
     cfg, size, per_update = self.cfg, self.cfg.population_size, self.cfg.steps_per_update
     ev = jax.device_get(self.fns.evaluate(*_eval_args(cfg, state, u)))
     scalars = [eval_scalars(ev, i) for i in range(size)]
@@ -344,6 +349,27 @@ class _Report:
                    f"{100 * np.mean(succ):.0f}%{spread}")
     self.last_eval, self.window = scalars, _Window(size)
     devices.sync("hrljax: evaluated")  # the others wait here, not in a collective, for the plot
+    self.eval_time += time.time() - t0
+    self.evaluations += 1
+
+  def checkpoint(self, ckpt_dir: str, state: TrainState) -> TrainState:
+    """Saves `state` as update `state.update`'s checkpoint; the state with fresh episodes."""
+    t0 = time.time()
+    checkpoint.save(ckpt_dir, _checkpoint_of(state))
+    state = self.fns.restart(state)
+    jax.block_until_ready(state)
+    self.checkpoint_time += time.time() - t0
+    return state
+
+  def spent(self, wall: float) -> dict[str, float]:
+    """This call's wall seconds by activity: compiling (or loading) the functions, updates
+    (the first one apart), evaluations (held-out episodes, their records and the curve),
+    checkpoints (with the episodes' restart), and the rest (resuming, logging, closing)."""
+    parts = {"compile": (self.compiled_with or {}).get("seconds", 0.0),
+             "updates": self.train_time, "first_update": self.first_call or 0.0,
+             "evaluations": self.eval_time, "checkpoints": self.checkpoint_time}
+    return {**parts, "evaluations_count": self.evaluations,
+            "other": wall - sum(parts.values())}
 
   def update(self, u: int, m, dt: float) -> None:
     """Records update `u`'s (P,) metrics `m`, which took `dt` seconds, and advances the bar."""
@@ -369,7 +395,8 @@ class _Report:
     """The run's summary at update `u` after `wall` seconds (the first call's compile is timed
     apart from the updates after it)."""
     return _summary(self.run_dir, self.cfg, u, wall, max(u - self.start - 1, 0),
-                    self.train_time, self.first_call, self.last_eval, self.compiled_with)
+                    self.train_time, self.first_call, self.last_eval, self.compiled_with,
+                    self.spent(wall))
 
   def close(self) -> None:
     self.bar.close()
@@ -470,8 +497,7 @@ def _train(cfg: TrainConfig, run_dir: str, hl: LevelParams | None, ll: LevelPara
       if u % cfg.eval_every == 0 or (last and stop.by is None):
         report.evaluate(state, u)
       if (u % cfg.checkpoint_every == 0 or last) and not skips:
-        checkpoint.save(ckpt_dir, _checkpoint_of(state))
-        state = fns.restart(state)
+        state = report.checkpoint(ckpt_dir, state)
       if stop.by is not None:
         log(f"{stop.by}: stopped at update {u}, the last checkpoint is update "
             f"{checkpoint.latest_update(ckpt_dir)}; resume with RUN={run_dir}")

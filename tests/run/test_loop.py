@@ -42,6 +42,12 @@ def test_run_directory_holds_everything(source_run):
   summary = json.load(open(os.path.join(source_run, "summary.json")))
   assert summary["env_steps"] == 160 and summary["complete"]
   assert summary["host"]["versions"]["jax"] == jax.__version__  # where it ran
+  spent = summary["seconds"]  # where the wall time went: 3 evaluations, 2 checkpoints
+  assert spent["evaluations_count"] == 3 and min(spent.values()) >= 0
+  assert all(spent[k] > 0 for k in ("compile", "updates", "first_update", "evaluations",
+                                    "checkpoints"))
+  assert sum(v for k, v in spent.items() if k != "evaluations_count") == pytest.approx(
+      summary["wall_seconds"])
   last = [r for r in records if r["kind"] == "eval"][-1]
   assert summary["final_eval"] == {k: v for k, v in last.items()
                                    if k not in ("kind", "update", "env_steps", "member")}
