@@ -87,17 +87,18 @@ def fig4_ball_to_ant() -> Study:
                "Figure 4 (right): the ball's HL moved to the ant (another body: the LL is "
                "always fresh), frozen or finetuned, against the ant from scratch.",
                (_train("source", "ball", BALL), _train("scratch", "ant", ANT_DESTINATION),
-                *moved), tuple(Comparison(m.name, "scratch") for m in moved), EVAL_10)
+                *moved), tuple(Comparison(m.name, "scratch") for m in moved), EVAL_25)
 
 
 BASELINES = ("flat", "flat-minimap", "hrl-noguide")
 
 
 def fig3() -> Study:
-  """The HRL agent against the flat, flat-minimap and hrl-noguide baselines, ball and ant."""
+  """The HRL agent against the flat, flat-minimap and hrl-noguide baselines, ball and ant (the
+  ant's arms evaluated every 25 updates on either arena, `EVAL_25`'s reason)."""
   arms, comparisons = [], []
-  for body, steps in (("ball", BALL), ("ant", ANT)):
-    arms += [_train(f"{agent}-{body}", body, steps, "--agent", agent)
+  for body, steps, flags in (("ball", BALL, ()), ("ant", ANT, ("--eval-every", "25"))):
+    arms += [_train(f"{agent}-{body}", body, steps, "--agent", agent, *flags)
              for agent in ("hrl", *BASELINES)]
     comparisons += [Comparison(f"hrl-{body}", f"{agent}-{body}") for agent in BASELINES]
   return Study("fig3",

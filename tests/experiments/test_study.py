@@ -63,8 +63,8 @@ def _resolve(study_: Study, opts: Options) -> dict[str, TrainConfig]:
                     "fresh" if src.hierarchical else "finetune")
     assert cfg.member_seeds == SEEDS and cfg.seed == 0
     assert cfg.total_steps == study_.arm(task.arm).steps[opts.arena]
-    flags = study_.arena_flags.get(opts.arena)
-    if flags:
+    flags = (*study_.arena_flags.get(opts.arena, ()), *study_.arm(task.arm).flags)
+    if "--eval-every" in flags:  # the arm's own flag wins over the study's
       assert cfg.eval_every == int(_value(flags, "--eval-every"))
     configs[task.arm] = cfg
   return configs
@@ -138,6 +138,8 @@ def test_every_study_resolves_through_the_real_parsers(tmp_path, monkeypatch, ar
                               episode) == ["freeze_hl"]
   if arena == "full":  # evaluations cost the ant's calls more than training at every 10 updates
     assert episode.eval_every == configs["transfer-ant-ll"]["scratch"].eval_every == 25
+    assert (configs["fig3"]["hrl-ant"].eval_every, configs["fig3"]["hrl-ball"].eval_every) == (
+        25, 10)
   assert configio.differences(episode, soft) == ["guide_form", "ll_boundary_discount",
                                                  "ll_discount_mode"]
   assert configio.differences(configs["transfer-ant-ll"]["scratch-soft-k20-episode"],
