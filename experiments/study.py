@@ -620,6 +620,8 @@ def arm_report(task: Task) -> dict:
   out.update({"body": cfg.body, "agent": cfg.agent, "seeds": list(cfg.member_seeds),
               "env_steps": max((r["env_steps"] for r in records), default=0),
               "device": summary.get("device"), "members": rows, **_population(rows)})
+  if summary.get("seconds"):
+    out["call_seconds"] = {"wall": summary["wall_seconds"], **summary["seconds"]}
   return out
 
 
@@ -766,6 +768,35 @@ BEHAVIOUR = (("x_reached", "x reached (m)", lambda x: f"{x:.1f}"),
 """The behaviour table's columns: (`metrics.FINAL_FIELDS` field, heading, format)."""
 
 
+SPENT = (("compile", "compile"), ("updates", "updates"), ("evaluations", "evaluations"),
+         ("checkpoints", "checkpoints"), ("other", "other"))
+"""The time table's columns: (`summary.json` `seconds` key, heading); updates include the
+first one's."""
+
+
+def _time_rows(arms: dict) -> list[str]:
+  """Where each arm's last call spent its wall time (`call_seconds`), for the arms that say."""
+  rows = []
+  for name, r in arms.items():
+    spent = r.get("call_seconds")
+    if not spent:
+      continue
+    wall = spent["wall"]
+    part = lambda v: f"{v:.0f} s ({100 * v / wall:.0f}%)" if wall else f"{v:.0f} s"
+    values = {k: spent.get(k, 0.0) for k, _ in SPENT}
+    values["updates"] += spent.get("first_update", 0.0)
+    cells = [part(values[k]) for k, _ in SPENT]
+    cells[2] += f", {spent.get('evaluations_count', 0)}"
+    rows.append(f"| {name} | {wall:.0f} | {' | '.join(cells)} |")
+  if not rows:
+    return []
+  return ["", "### Where each arm's last call spent its wall time", "",
+          "Seconds (share of the call's wall) from each run's `summary.json`; evaluations: "
+          "held-out episodes, their records and the curve, then how many.", "",
+          f"| arm | wall (s) | {' | '.join(h for _, h in SPENT)} |",
+          "|---|---:|" + "---|" * len(SPENT), *rows]
+
+
 def _behaviour_row(name: str, r: dict) -> str:
   agg = r.get("aggregate")
   cells = [_spread(agg[f"final_{k}"], fmt) if agg else "-" for k, _, fmt in BEHAVIOUR]
@@ -834,6 +865,7 @@ def markdown(data: dict) -> str:
     for c in data["comparisons"]:
       lines += _comparison_rows(c)
   lines += ["", "### Per seed: steps to 50% / final held-out success", "", *_seed_rows(data)]
+  lines += _time_rows(data["arms"])
   return "\n".join(lines) + "\n"
 
 

@@ -397,9 +397,9 @@ def test_log_lines_stream():
 STEPS = (0, 100_000, 200_000, 300_000)
 
 
-def _fake_run(root, name, body, seeds, success, source=None, complete=True):
+def _fake_run(root, name, body, seeds, success, source=None, complete=True, seconds=None):
   """A run directory of a population: `success[i]` is member i's held-out success per
-  evaluation at `STEPS`; the return is 100 x the success."""
+  evaluation at `STEPS`; the return is 100 x the success; `seconds`: the summary's."""
   d = os.path.join(root, name)
   os.makedirs(d)
   configio.save(TrainConfig(body=body, seeds=seeds, seed=seeds[0]), os.path.join(d, "config.json"))
@@ -411,7 +411,8 @@ def _fake_run(root, name, body, seeds, success, source=None, complete=True):
                             "x_reached": 18 * x}) + "\n")
   with open(os.path.join(d, "summary.json"), "w") as f:
     json.dump({"complete": complete, "env_steps": STEPS[-1], "seeds": list(seeds),
-               "device": "cpu"}, f)
+               "device": "cpu", "wall_seconds": 200.0, **({"seconds": seconds} if seconds else {})},
+              f)
   if source:
     with open(os.path.join(d, "source.json"), "w") as f:
       json.dump(source, f)
@@ -430,7 +431,9 @@ def test_report_of_hand_written_runs(tmp_path):
   _fake_run(root, "source", "ball", (0, 1), [(0, 1, 1, 1), (0, 0, 0.5, 1)])
   _fake_run(root, "scratch", "damaged-ball", (0, 1), [(0, 0, 0.25, 0.25), (0, 0, 0, 0.5)])
   # Seed 0 at 100k (scratch: never); seed 1 at 200k (scratch at 300k: 0.67x, not <= 0.5x).
-  _fake_run(root, "moved", "damaged-ball", (0, 1), [(0, 0.5, 1, 0.75), (0, 0, 0.5, 0.25)])
+  _fake_run(root, "moved", "damaged-ball", (0, 1), [(0, 0.5, 1, 0.75), (0, 0, 0.5, 0.25)],
+            seconds={"compile": 40.0, "updates": 59.0, "first_update": 1.0, "evaluations": 80.0,
+                     "evaluations_count": 4, "checkpoints": 10.0, "other": 10.0})
   data = study.write_report(REPORTED, study.plan(REPORTED, opts), opts, str(tmp_path / "out"))
   moved = data["arms"]["moved"]["aggregate"]
   assert moved["steps_to_50"] == {"mean": 150_000, "std": 50_000, "min": 100_000,
@@ -461,6 +464,9 @@ def test_report_of_hand_written_runs(tmp_path):
   assert "| 1 | 200k / 100% | 300k / 50% | 200k / 25% | - |" in text
   assert "| moved | 9.0 [4.5, 13.5] | 10 [10, 10] | - | - | - |" in text  # HL fields unrecorded
   assert "| late | - | - | - | - | - |" in text
+  assert ("| moved | 200 | 40 s (20%) | 60 s (30%) | 80 s (40%), 4 | 10 s (5%) | 10 s (5%) |"
+          in text)  # the only arm whose summary says where its time went
+  assert "| source | 200 |" not in text
   assert os.path.getsize(tmp_path / "out" / "curves.png") > 10_000
 
 
