@@ -19,7 +19,7 @@ import typing
 
 import jax
 
-from hrljax.envs import BODIES
+from hrljax.envs import BODIES, get_walker
 from hrljax.hrl.config import AGENTS, TrainConfig
 from hrljax.hrl import population
 from hrljax.run import cache, configio, loop, rundir
@@ -147,6 +147,27 @@ def plan(argv: list[str]):
   return src_dir, src, dst, known.hl, ll_mode, run_dir, args.time_budget_s, j
 
 
+def _given(argv: list[str], flag: str) -> bool:
+  return any(a == flag or a.startswith(flag + "=") for a in argv)
+
+
+def notes(dst: TrainConfig, argv: list[str]) -> list[str]:
+  """Lines a transfer prints before it trains: when the new body can fall and its LL takes the
+  source's block discount (cut at every subgoal) without `--ll-discount-mode` on the command
+  line, that such ant LLs learned to leap and flip, and the flags that gave one the whole
+  episode's discount instead."""
+  walker = get_walker(dst.body)
+  falls = (walker.min_torso_height is not None or walker.max_torso_height is not None
+           or walker.terminate_on_flip)
+  if not falls or dst.ll_discount_mode != "block" or _given(argv, "--ll-discount-mode"):
+    return []
+  return [f"note: the {dst.body} LL takes the source's block discount (cut at every subgoal); "
+          "under it the GPU's ant LLs ended most episodes by leaping or flipping "
+          "(results/transfer-ant-ll-gpu-h200-2026-12-22), with --ll-discount-mode constant "
+          "--ll-boundary-discount 0 they did not (results/transfer-ant-ll-episode-gpu-h100-"
+          "2026-12-23)"]
+
+
 def source_params(saved_params, src_member: int | None, size: int):
   """The (P, ...) initial parameters of a transfer's members: source member i for member i,
   or source member `src_member` for all."""
@@ -161,6 +182,8 @@ def main(argv: list[str]) -> int:
     return 0
   cache.enable()
   src_dir, src, dst, hl_mode, ll_mode, run_dir, budget, src_member = plan(argv)
+  for line in notes(dst, argv):
+    print(line)
   _, saved, _ = rundir.load_population(src_dir)
   size = dst.population_size
   hl = source_params(saved.hl.params, src_member, size) if saved.hl is not None else None

@@ -167,3 +167,17 @@ def test_finetuning_an_ll_of_another_size_is_refused(source_run, capsys):
   err = _error(["--src", "ball", "--dst", "ant", "--ckpt", source_run, "--ll", "finetune"],
                capsys)
   assert "LL=fresh" in err
+
+
+def test_a_body_that_can_fall_is_told_about_the_block_discount_it_inherits():
+  """A block-mode LL on an Ant body, its mode not on the command line: one note naming the
+  flags; given explicitly (either spelling), on the ball (which cannot fall) or in constant
+  mode: none."""
+  block = tiny_config(body="ant-2legs", ll_discount_mode="block")
+  (note,) = transfer.notes(block, ["--src", "ball", "--dst", "ant-2legs"])
+  assert note.startswith("note: the ant-2legs LL takes the source's block discount")
+  assert "--ll-discount-mode constant --ll-boundary-discount 0" in note
+  assert transfer.notes(block, ["--ll-discount-mode", "block"]) == []
+  assert transfer.notes(block, ["--ll-discount-mode=block"]) == []
+  assert transfer.notes(dataclasses.replace(block, body="damaged-ball"), []) == []
+  assert transfer.notes(dataclasses.replace(block, ll_discount_mode="constant"), []) == []
