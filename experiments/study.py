@@ -655,9 +655,8 @@ def merge_reports(reports: list[dict], arm: str) -> dict:
 
 
 def tasks_in(study: Study, opts: Options, root: str) -> tuple[Task, ...]:
-  """The study's tasks under `root` (`--merge`'s, and `--root` when merging), each with the
-  seeds its run holds (the options' where it has no run), so that its status is judged by
-  them."""
+  """The study's tasks under `root` (`--merge`), each with the seeds its run holds (the
+  options' where it has no run), so that its status is judged by them."""
   tasks = plan(study, dataclasses.replace(opts, root=root))
   def own(task: Task) -> Task:
     if not os.path.isfile(os.path.join(task.run_dir, CONFIG_FILE)):
@@ -705,18 +704,20 @@ def compare(arm: dict, base: dict, c: Comparison) -> dict:
 
 
 def report_data(study: Study, tasks: tuple[Task, ...], opts: Options,
-                merged: tuple[tuple[Task, ...], ...] = ()) -> dict:
-  """The report of every arm and comparison, from whatever runs exist; with `merged` (the
-  same study's tasks under other roots, `tasks_in`) each arm's runs there join its members."""
-  arms = {t.arm: arm_report(t) for t in tasks}
-  roots = [study_dir(study, opts)]
-  for other in merged:
-    for t in other:
-      arms[t.arm] = merge_reports([arms[t.arm], arm_report(t)], t.arm)
-    roots.append(os.path.dirname(other[0].run_dir) if other else "")
+                merge: tuple[str, ...] = ()) -> dict:
+  """The report of every arm and comparison, from whatever runs exist; with `merge` (other
+  roots) the runs of every root, the options' first, each judged by its own seeds
+  (`tasks_in`), join as one population per arm (`merge_reports`)."""
+  if merge:
+    parts = [tasks_in(study, opts, root) for root in (opts.root, *merge)]
+    arms = {t.arm: merge_reports([arm_report(p[i]) for p in parts], t.arm)
+            for i, t in enumerate(parts[0])}
+  else:
+    arms = {t.arm: arm_report(t) for t in tasks}
+  roots = [study_dir(study, dataclasses.replace(opts, root=r)) for r in (opts.root, *merge)]
   held = sorted({s for r in arms.values() for s in r.get("seeds", [])})
   return {"study": study.name, "description": study.description, "arena": opts.arena,
-          "seeds": held if merged and held else list(opts.seeds), "root": ", ".join(roots),
+          "seeds": held if merge and held else list(opts.seeds), "root": ", ".join(roots),
           "arms": {a.name: arms[a.name] for a in study.arms},
           "comparisons": [compare(arms[c.arm], arms[c.baseline], c) for c in study.comparisons]}
 
@@ -768,10 +769,8 @@ BEHAVIOUR = (("x_reached", "x reached (m)", lambda x: f"{x:.1f}"),
 """The behaviour table's columns: (`metrics.FINAL_FIELDS` field, heading, format)."""
 
 
-SPENT = (("compile", "compile"), ("updates", "updates"), ("evaluations", "evaluations"),
-         ("checkpoints", "checkpoints"), ("other", "other"))
-"""The time table's columns: (`summary.json` `seconds` key, heading); updates include the
-first one's."""
+SPENT = ("compile", "updates", "evaluations", "checkpoints", "other")
+"""The time table's columns: `summary.json` `seconds` keys (updates include the first one's)."""
 
 
 def _time_rows(arms: dict) -> list[str]:
@@ -783,9 +782,9 @@ def _time_rows(arms: dict) -> list[str]:
       continue
     wall = spent["wall"]
     part = lambda v: f"{v:.0f} s ({100 * v / wall:.0f}%)" if wall else f"{v:.0f} s"
-    values = {k: spent.get(k, 0.0) for k, _ in SPENT}
+    values = {k: spent.get(k, 0.0) for k in SPENT}
     values["updates"] += spent.get("first_update", 0.0)
-    cells = [part(values[k]) for k, _ in SPENT]
+    cells = [part(values[k]) for k in SPENT]
     cells[2] += f", {spent.get('evaluations_count', 0)}"
     rows.append(f"| {name} | {wall:.0f} | {' | '.join(cells)} |")
   if not rows:
@@ -793,7 +792,7 @@ def _time_rows(arms: dict) -> list[str]:
   return ["", "### Where each arm's last call spent its wall time", "",
           "Seconds (share of the call's wall) from each run's `summary.json`; evaluations: "
           "held-out episodes, their records and the curve, then how many.", "",
-          f"| arm | wall (s) | {' | '.join(h for _, h in SPENT)} |",
+          f"| arm | wall (s) | {' | '.join(SPENT)} |",
           "|---|---:|" + "---|" * len(SPENT), *rows]
 
 
@@ -910,11 +909,11 @@ def plot_curves(data: dict, path: str) -> None:
 
 
 def write_report(study: Study, tasks: tuple[Task, ...], opts: Options, out: str,
-                 merged: tuple[tuple[Task, ...], ...] = ()) -> dict:
+                 merge: tuple[str, ...] = ()) -> dict:
   """Writes table.md (keeping its hand-written sections), table.json and curves.png to `out`;
-  returns the report's data (`report_data`, with `merged`)."""
+  returns the report's data (`report_data`, with `merge`)."""
   os.makedirs(out, exist_ok=True)
-  data = report_data(study, tasks, opts, merged)
+  data = report_data(study, tasks, opts, merge)
   write_markdown(os.path.join(out, "table.md"), markdown(data))
   with open(os.path.join(out, "table.json"), "w") as f:
     json.dump(data, f, indent=2)
@@ -1215,9 +1214,7 @@ def main(argv: list[str], studies: Mapping[str, Study] | None = None) -> int:
     launch = in_process if jobs == 1 else subprocesses(jobs, memory=args.gpu_memory)
     outcome = schedule(selected, launch, jobs, budget, known={t.arm: t for t in tasks})
   out = args.out or os.path.join(study_dir(study, opts), "report")
-  merged = tuple(tasks_in(study, opts, root) for root in args.merge)
-  mine = tasks_in(study, opts, opts.root) if merged else tasks
-  data = write_report(study, mine, opts, out, merged)
+  data = write_report(study, tasks, opts, out, tuple(args.merge))
   print(markdown(data))
   print(f"report: {out}/{{{','.join(REPORT_FILES)}}}")
   if args.pack:

@@ -156,10 +156,8 @@ def notes(dst: TrainConfig, argv: list[str]) -> list[str]:
   source's block discount (cut at every subgoal) without `--ll-discount-mode` on the command
   line, that such ant LLs learned to leap and flip, and the flags that gave one the whole
   episode's discount instead."""
-  walker = get_walker(dst.body)
-  falls = (walker.min_torso_height is not None or walker.max_torso_height is not None
-           or walker.terminate_on_flip)
-  if not falls or dst.ll_discount_mode != "block" or _given(argv, "--ll-discount-mode"):
+  if (not get_walker(dst.body).can_fall or dst.ll_discount_mode != "block"
+      or _given(argv, "--ll-discount-mode")):
     return []
   return [f"note: the {dst.body} LL takes the source's block discount (cut at every subgoal); "
           "under it the GPU's ant LLs ended most episodes by leaping or flipping "

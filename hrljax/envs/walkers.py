@@ -60,6 +60,12 @@ class Walker:
   velocity_joints: tuple[str, ...]
   action_size: int
 
+  @property
+  def can_fall(self) -> bool:
+    """Whether any of its bounds (torso too low, too high, flipped) can end an episode."""
+    return (self.min_torso_height is not None or self.max_torso_height is not None
+            or self.terminate_on_flip)
+
 
 def ray_sites_xml(n_rays: int, fov_deg: float, z: float = 0.0) -> str:
   """Sites `ray_00`..`ray_{n-1}` at the torso origin, z axes fanned left (+y) to right.
