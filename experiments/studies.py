@@ -156,12 +156,18 @@ EXPLORE = ("--hl.entropy-cost", "0.05", "--hl.entropy-cost-final", "0.001")
 """The HL's entropy bonus falling from 0.05 after its warm-up to 0.001 at the run's end."""
 LONG_BLOCKS = ("--k", "20", "--blocks-per-rollout", "2")
 """Subgoals of 1 s (20 LL steps) instead of 0.5 s, the rollout kept at 40 steps per env."""
-SOFT_K20 = (*PROGRESS, *BLOCK, *SOFT_BOUNDARY, *EXPLORE, *LONG_BLOCKS)
+NO_FALL_REWARD = ("--ll-fall-reward", "0")
+"""No cost of falling: what a ball -> ant transfer's LL ran with before
+`hrljax.transfer.FALLING_LL` became its default, pinned in the arms recorded that way."""
+SOFT_K20_LL = (*PROGRESS, *BLOCK, *SOFT_BOUNDARY)
+"""The soft source's LL settings, pinned in a transfer to a body that can fall (which would
+otherwise take `hrljax.transfer.FALLING_LL`'s)."""
+SOFT_K20 = (*SOFT_K20_LL, *EXPLORE, *LONG_BLOCKS)
 """`hl-navigation`'s soft source: 1 s blocks, the boundary's discount halved, progress guide,
 falling HL entropy bonus."""
 SOFT_K20_ANT = ("--ll-fall-reward", FALL_REWARD)
 """What the ant's LL adds to `SOFT_K20`: the cost of falling."""
-SCRIPTED_SOFT_K20 = (*PROGRESS, *BLOCK, *SOFT_BOUNDARY, *LONG_BLOCKS)
+SCRIPTED_SOFT_K20 = (*SOFT_K20_LL, *LONG_BLOCKS)
 """`SOFT_K20`'s LL settings without its HL entropy schedule, for the scripted HL (it has none
 to train)."""
 EPISODE_LL = ("--ll-discount-mode", "constant", "--ll-boundary-discount", "0",
@@ -179,18 +185,19 @@ def transfer_ant_ll() -> Study:
   arms = (_train("source", "ball", BALL), _train("source-block", "ball", BALL, *BLOCK),
           _train("scratch", "ant", ANT_DESTINATION),
           _train("scripted", "ant", ANT_DESTINATION, *SCRIPTED),
-          _transfer("frozen", "source", "ball", "ant", ANT_DESTINATION, *FROZEN_FRESH),
+          _transfer("frozen", "source", "ball", "ant", ANT_DESTINATION, *FROZEN_FRESH,
+                    *NO_FALL_REWARD),
           _transfer("frozen-progress", "source", "ball", "ant", ANT_DESTINATION, *FROZEN_FRESH,
-                    *PROGRESS),
+                    *PROGRESS, *NO_FALL_REWARD),
           _transfer("frozen-block", "source-block", "ball", "ant", ANT_DESTINATION, *FROZEN_FRESH,
-                    *BLOCK),
+                    *BLOCK, *NO_FALL_REWARD),
           _transfer("frozen-block-fall", "source-block", "ball", "ant", ANT_DESTINATION,
                     *FROZEN_FRESH, *BLOCK, "--ll-fall-reward", FALL_REWARD),
           _transfer("frozen-soft-fall", "source-block", "ball", "ant", ANT_DESTINATION,
                     *FROZEN_FRESH, *BLOCK, *SOFT_BOUNDARY, "--ll-fall-reward", FALL_REWARD))
   soft = (_train("source-soft-k20", "ball", BALL, *SOFT_K20),
           _transfer("frozen-soft-k20-fall", "source-soft-k20", "ball", "ant", ANT_DESTINATION,
-                    *FROZEN_FRESH, *SOFT_K20_ANT),
+                    *FROZEN_FRESH, *SOFT_K20_LL, *SOFT_K20_ANT),
           _train("scratch-soft-k20-fall", "ant", ANT_DESTINATION, *SOFT_K20, *SOFT_K20_ANT),
           _train("scripted-soft-k20-fall", "ant", ANT_DESTINATION, *SCRIPTED, *SCRIPTED_SOFT_K20,
                  *SOFT_K20_ANT))

@@ -6,8 +6,10 @@ from `--ckpt <run dir>`) and stays frozen (`--hl frozen`, default) or is finetun
 (`--hl finetune`). The LL starts fresh (`--ll fresh`, default; the only choice when the two
 bodies' LL observation or action sizes differ) or from SRC's LL (`--ll finetune`). With
 `--agent flat` a flat baseline run is finetuned (or retrained) on DST instead. Every other
-`TrainConfig` field is a flag, defaulting to the source run's value; the arena, control step
-and HL inputs must match the source.
+`TrainConfig` field is a flag, defaulting to the source run's value, but for a fresh LL on a
+body that can fall from a source whose body cannot (ball -> ant), whose discount, guiding
+reward and fall reward default to `FALLING_LL`; the arena, control step and HL inputs must
+match the source.
 """
 
 from __future__ import annotations
@@ -29,6 +31,18 @@ from hrljax.train import parse
 
 HL_MODES: tuple[str, ...] = typing.get_args(HLMode)
 LL_MODES: tuple[str, ...] = typing.get_args(LLMode)
+
+FALLING_LL = (("--ll-discount-mode", "ll_discount_mode", "constant"),
+              ("--ll-boundary-discount", "ll_boundary_discount", 0.0),
+              ("--guide-form", "guide_form", "average"),
+              ("--ll-fall-reward", "ll_fall_reward", -1.0))
+"""(flag, field, value): what a fresh LL takes, each unless its flag is given, when the new body
+can fall and the source's cannot (ball -> ant): the discount over the whole episode and Eq. (1)'s
+guiding reward (the default LL's), and -1 on a fall (about eight blocks' guiding reward at
+0.5 m/s). With them the soft ball source's frozen HL took a fresh ant LL to 50% held-out success
+on 2 of 3 seeds where the ant from scratch never got there in 80M env steps
+(results/ball-to-ant-gpu-h100-2026-12-23); with the source's block discount the ant LLs leapt
+and flipped (results/transfer-ant-ll-gpu-h200-2026-12-22)."""
 
 MUST_MATCH = ("env", "k", "net.conv_features", "net.conv_patches", "net.hl_hidden")
 """Fields a transferred HL needs unchanged: the arena, control step and every env setting
@@ -77,7 +91,9 @@ Transfers the HL trained on SRC to DST and trains DST's LL from guiding rewards 
   --src-member J     every member starts from the source's member J (default: member i of
                      the transfer from source member i; the seeds default to the source's)
 The remaining flags are those of `python -m hrljax.train --help`; they default to the source
-run's values (seed, total steps, num envs, PPO settings ...)."""
+run's values (seed, total steps, num envs, PPO settings ...), except that a fresh LL on a body
+that can fall from one that cannot (ball -> ant) takes --ll-discount-mode constant
+--ll-boundary-discount 0 --guide-form average --ll-fall-reward -1 unless given."""
 
 
 def _check_body(name: str, what: str) -> None:
@@ -123,6 +139,8 @@ def plan(argv: list[str]):
   ll_mode = known.ll or ("fresh" if hierarchical else "finetune")
   defaults = dataclasses.replace(src, body=known.dst, freeze_hl=hierarchical and
                                  known.hl == "frozen", freeze_ll=False)
+  if falls_first(src, known.dst, ll_mode):
+    defaults = dataclasses.replace(defaults, **{field: v for _, field, v in FALLING_LL})
   args = parse(rest, defaults, prog="hrljax.transfer")
   dst = args.config
   dst.validate()  # before the checks below read its fields
@@ -151,11 +169,33 @@ def _given(argv: list[str], flag: str) -> bool:
   return any(a == flag or a.startswith(flag + "=") for a in argv)
 
 
-def notes(dst: TrainConfig, argv: list[str]) -> list[str]:
-  """Lines a transfer prints before it trains: when the new body can fall and its LL takes the
-  source's block discount (cut at every subgoal) without `--ll-discount-mode` on the command
-  line, that such ant LLs learned to leap and flip, and the flags that gave one the whole
-  episode's discount instead."""
+def falls_first(src: TrainConfig, dst: str, ll_mode: str) -> bool:
+  """Whether a transfer trains a fresh LL on a body `dst` that can fall from a source whose body
+  cannot (the case `FALLING_LL` is for)."""
+  return (src.hierarchical and ll_mode == "fresh" and get_walker(dst).can_fall
+          and not get_walker(src.body).can_fall)
+
+
+def notes(src: TrainConfig, dst: TrainConfig, ll_mode: str, argv: list[str]) -> list[str]:
+  """Lines a transfer prints before it trains.
+
+  When `FALLING_LL` replaced some of the source's LL settings (their flags not on the command
+  line), which ones and how to keep the source's; otherwise, when the new body can fall and
+  its LL takes the source's block discount (cut at every subgoal) without
+  `--ll-discount-mode` on the command line, that such ant LLs learned to leap and flip.
+  """
+  if falls_first(src, dst.body, ll_mode):
+    changed = [(flag, getattr(src, field), value) for flag, field, value in FALLING_LL
+               if not _given(argv, flag) and getattr(src, field) != value]
+    if not changed:
+      return []
+    now = " ".join(f"{flag} {value:g}" if isinstance(value, float) else f"{flag} {value}"
+                   for flag, _, value in changed)
+    was = " ".join(f"{flag} {old:g}" if isinstance(old, float) else f"{flag} {old}"
+                   for flag, old, _ in changed)
+    return [f"note: the {dst.body} can fall and the {src.body} could not: its fresh LL takes "
+            f"{now} (results/ball-to-ant-gpu-h100-2026-12-23); give {was} to keep the "
+            f"source's"]
   if (not get_walker(dst.body).can_fall or dst.ll_discount_mode != "block"
       or _given(argv, "--ll-discount-mode")):
     return []
@@ -180,7 +220,7 @@ def main(argv: list[str]) -> int:
     return 0
   cache.enable()
   src_dir, src, dst, hl_mode, ll_mode, run_dir, budget, src_member = plan(argv)
-  for line in notes(dst, argv):
+  for line in notes(src, dst, ll_mode, argv):
     print(line)
   _, saved, _ = rundir.load_population(src_dir)
   size = dst.population_size

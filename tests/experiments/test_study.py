@@ -70,6 +70,46 @@ def _resolve(study_: Study, opts: Options) -> dict[str, TrainConfig]:
   return configs
 
 
+RECORDED = ("ball-to-ant-gpu-h100-2026-12-23", "transfer-ant-ll-episode-gpu-h100-2026-12-23",
+            "transfer-ant-ll-gpu-h200-2026-12-22")
+"""The results pages whose `runs.tgz` holds `transfer-ant-ll` runs made on the GPU."""
+RESULTS = os.path.join(os.path.dirname(__file__), "..", "..", "results")
+
+
+def _recorded_configs(page: str, study_name: str, tmp_path) -> dict[str, TrainConfig]:
+  """Each arm's `config.json` in a results page's `runs.tgz`, by arm."""
+  out = {}
+  with tarfile.open(os.path.join(RESULTS, page, "runs.tgz")) as tar:
+    for m in tar.getmembers():
+      parts = m.name.split("/")
+      if len(parts) == 3 and parts[0] == study_name and parts[2] == rundir.CONFIG_FILE:
+        tar.extract(m, tmp_path / page, filter="data")
+        out[parts[1]] = configio.load(TrainConfig, str(tmp_path / page / m.name))
+  return out
+
+
+def test_the_recorded_gpu_arms_still_resolve_to_the_configs_they_ran(tmp_path, monkeypatch):
+  """Every `transfer-ant-ll` arm committed from the GPU resolves today (full arena, GPU machine
+  defaults) to the config it ran with, but for its seeds, its env-step budget (sources and
+  arms run on past it) and its evaluation cadence (the study's changed from 10 to 25 updates):
+  a changed default, such as a ball -> ant transfer's `FALLING_LL`, must not change what a
+  recorded arm means."""
+  monkeypatch.setattr(train, "on_gpu", lambda: True)
+  resolved = _resolve(studies.STUDIES["transfer-ant-ll"],
+                      Options(seeds=SEEDS, arena="full", root=str(tmp_path / "root")))
+  seen = set()
+  for page in RECORDED:
+    recorded = _recorded_configs(page, "transfer-ant-ll", tmp_path)
+    assert recorded, page
+    for arm, cfg in recorded.items():
+      assert cfg.member_seeds == (0, 1, 2)
+      assert set(configio.differences(cfg, resolved[arm])) <= {"seeds", "total_steps",
+                                                               "eval_every"}, (page, arm)
+      seen.add(arm)
+  assert {"scratch", "frozen-soft-k20-fall", "frozen-soft-k20-episode",
+          "finetuned-soft-k20-episode", "scripted-k20-episode"} <= seen
+
+
 @pytest.mark.parametrize("arena,gpu", [("short", False), ("full", False), ("full", True)])
 def test_every_study_resolves_through_the_real_parsers(tmp_path, monkeypatch, arena, gpu):
   monkeypatch.setattr(train, "on_gpu", lambda: gpu)
@@ -121,6 +161,11 @@ def test_every_study_resolves_through_the_real_parsers(tmp_path, monkeypatch, ar
       "hrl-scripted", "ant", 60_000_000 if arena == "full" else 3_000_000)
   assert configs["transfer-ant-ll"]["frozen-progress"].guide_form == "progress"
   assert configs["transfer-ant-ll"]["frozen"].guide_form == "average"
+  # the arms recorded without a cost of falling keep none; make transfer's ball -> ant has one
+  assert [configs["transfer-ant-ll"][a].ll_fall_reward for a in (
+      "frozen", "frozen-progress", "frozen-block", "frozen-block-fall")] == [0.0, 0.0, 0.0, -1.0]
+  assert (configs["fig4-ball-to-ant"]["frozen-fresh"].ll_fall_reward,
+          configs["fig4-ball-to-ant"]["scratch"].ll_fall_reward) == (-1.0, 0.0)
   soft = configs["transfer-ant-ll"]["frozen-soft-k20-fall"]  # the soft HL's k and discount
   assert (soft.body, soft.k, soft.ll_boundary_discount, soft.ll_fall_reward) == (
       "ant", 20, 0.5, -1.0)

@@ -169,15 +169,60 @@ def test_finetuning_an_ll_of_another_size_is_refused(source_run, capsys):
   assert "LL=fresh" in err
 
 
-def test_a_body_that_can_fall_is_told_about_the_block_discount_it_inherits():
-  """A block-mode LL on an Ant body, its mode not on the command line: one note naming the
-  flags; given explicitly (either spelling), on the ball (which cannot fall) or in constant
-  mode: none."""
-  block = tiny_config(body="ant-2legs", ll_discount_mode="block")
-  (note,) = transfer.notes(block, ["--src", "ball", "--dst", "ant-2legs"])
+SOFT_LL = {"ll_discount_mode": "block", "ll_boundary_discount": 0.5, "guide_form": "progress",
+           "ll_fall_reward": 0.0}
+"""The soft ball source's LL settings (block discount, halved across a boundary, progress)."""
+
+
+def _planned_ll(tmp_path, body: str, dst: str, *flags: str) -> tuple:
+  src = _fake_run(str(tmp_path), f"src-{body}-{dst}-{len(flags)}", tiny_config(body=body, **SOFT_LL))
+  cfg = transfer.plan(["--src", body, "--dst", dst, "--ckpt", src, "--run",
+                       str(tmp_path / f"to-{dst}-{len(flags)}"), *flags])[2]
+  return cfg.ll_discount_mode, cfg.ll_boundary_discount, cfg.guide_form, cfg.ll_fall_reward
+
+
+def test_a_fresh_ll_on_a_body_that_can_fall_first_takes_the_falling_ll(tmp_path):
+  """Ball -> ant: the fresh ant LL's discount, guide and fall reward are `FALLING_LL`'s; a flag
+  given keeps its value; ball -> damaged ball (cannot fall) and ant -> ant-2legs (the source
+  could fall too) keep the source's."""
+  assert _planned_ll(tmp_path, "ball", "ant") == ("constant", 0.0, "average", -1.0)
+  assert _planned_ll(tmp_path, "ball", "ant-1leg", "--ll-fall-reward", "-2",
+                     "--guide-form=progress") == ("constant", 0.0, "progress", -2.0)
+  assert _planned_ll(tmp_path, "ball", "ant", "--ll-discount-mode", "block",
+                     "--ll-boundary-discount", "0.5") == ("block", 0.5, "average", -1.0)
+  soft = ("block", 0.5, "progress", 0.0)
+  assert _planned_ll(tmp_path, "ball", "damaged-ball") == soft
+  assert _planned_ll(tmp_path, "ant", "ant-2legs") == soft
+
+
+def test_the_transfer_notes_what_it_changed_and_how_to_keep_the_sources():
+  """Ball -> ant: one note naming the changed settings and the flags that keep the source's
+  (only those that differ and were not given); none when every one was given or none differs.
+  An Ant source's block discount inherited by a damaged Ant: the leap-and-flip note, unless
+  `--ll-discount-mode` is given (either spelling)."""
+  ball = tiny_config(**SOFT_LL)
+  ant = dataclasses.replace(ball, body="ant", ll_discount_mode="constant",
+                            ll_boundary_discount=0.0, guide_form="average", ll_fall_reward=-1.0)
+  (note,) = transfer.notes(ball, ant, "fresh", [])
+  assert note.startswith("note: the ant can fall and the ball could not: its fresh LL takes "
+                         "--ll-discount-mode constant --ll-boundary-discount 0 --guide-form "
+                         "average --ll-fall-reward -1 (")
+  assert note.endswith("give --ll-discount-mode block --ll-boundary-discount 0.5 --guide-form "
+                       "progress --ll-fall-reward 0 to keep the source's")
+  (note,) = transfer.notes(tiny_config(), ant, "fresh", ["--guide-form", "average"])
+  assert "takes --ll-fall-reward -1 (" in note and note.endswith("give --ll-fall-reward 0 to "
+                                                                  "keep the source's")
+  given = ["--ll-discount-mode", "constant", "--ll-boundary-discount=0", "--guide-form",
+           "average", "--ll-fall-reward", "-1"]
+  assert transfer.notes(ball, ant, "fresh", given) == []
+  assert transfer.notes(dataclasses.replace(ball, **{f: getattr(ant, f) for f in SOFT_LL}), ant,
+                        "fresh", []) == []
+  block_ant = tiny_config(body="ant", **SOFT_LL)
+  damaged = dataclasses.replace(block_ant, body="ant-2legs")
+  (note,) = transfer.notes(block_ant, damaged, "fresh", ["--src", "ant", "--dst", "ant-2legs"])
   assert note.startswith("note: the ant-2legs LL takes the source's block discount")
   assert "--ll-discount-mode constant --ll-boundary-discount 0" in note
-  assert transfer.notes(block, ["--ll-discount-mode", "block"]) == []
-  assert transfer.notes(block, ["--ll-discount-mode=block"]) == []
-  assert transfer.notes(dataclasses.replace(block, body="damaged-ball"), []) == []
-  assert transfer.notes(dataclasses.replace(block, ll_discount_mode="constant"), []) == []
+  assert transfer.notes(block_ant, damaged, "fresh", ["--ll-discount-mode", "block"]) == []
+  assert transfer.notes(block_ant, damaged, "fresh", ["--ll-discount-mode=block"]) == []
+  damaged_ball = dataclasses.replace(ball, body="damaged-ball")
+  assert transfer.notes(ball, damaged_ball, "fresh", []) == []
