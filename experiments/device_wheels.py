@@ -3,14 +3,15 @@
     python -m experiments.device_wheels [--src .whl] [--dst .whl-device]
 
 `../shared/device/wheels.sh` downloads into `.whl/` everything `mujoco` declares, 33 MB, and
-every device call's working tree (tracked files, here about 30 MB, plus what it carries) may
-hold 64 MiB: with `.whl/` carried, no run directory fits beside it, so a population's
-checkpoint (21 MB for three ball members) can never come back into a later call. Training,
+every device call's working tree (tracked files, 46.5 MB on 2026-12-23, plus what it carries)
+may hold 64 MiB: with `.whl/` carried nothing fits, and with 18 MB of device wheels a results
+page of more than 3 MB would have stopped the next call. Training,
 evaluation, studies and the bench import none of `NOT_ON_DEVICE` (MuJoCo Studio, its web build,
 the OpenGL and GLFW bindings of the interactive viewer and its web server:
 `tests/experiments/test_device_wheels.py` imports them all, and steps the env, with those
-modules blocked), so this links the rest into `--dst` (about 18 MB), to carry instead of
-`.whl/`. `pip install --no-deps` does not ask for what `mujoco`'s metadata lists.
+modules blocked), so this links the rest into `--dst`, to carry instead of `.whl/`; two of them
+go there without folders no device call reads (`STRIPPED`): about 11 MB in all instead of 18.
+`pip install --no-deps` does not ask for what `mujoco`'s metadata lists.
 """
 
 from __future__ import annotations
@@ -18,6 +19,8 @@ from __future__ import annotations
 import os
 import re
 import shutil
+import tempfile
+import zipfile
 
 from hrljax.run.errors import ArgumentParser, UserError, cli
 
@@ -30,6 +33,12 @@ BLOCKED_MODULES = ("mujoco.studio", "mujoco._render_filament", "mujoco_studio_wa
 """The modules those distributions install (what the test blocks)."""
 
 
+STRIPPED = {"mujoco_mjx": "mujoco/mjx/test_data/", "mujoco_core": "mujoco/doc/"}
+"""Distribution -> the folder its device wheel goes without: MJX's test models (6.5 MB of its
+7.3 MB wheel) and MuJoCo's documentation sources (0.7 MB). Nothing a device call runs opens a
+file under them (`tests/experiments/test_device_wheels.py` steps the env with an audit hook)."""
+
+
 def distribution(wheel: str) -> str:
   """A wheel file's distribution name, normalised as in its file name ('mujoco_studio')."""
   return re.sub(r"[-_.]+", "_", os.path.basename(wheel).split("-")[0]).lower()
@@ -40,9 +49,33 @@ def device_wheels(names: list[str]) -> list[str]:
   return [n for n in sorted(names) if n.endswith(".whl") and distribution(n) not in NOT_ON_DEVICE]
 
 
+def strip(src: str, dst: str, folder: str) -> None:
+  """Writes the wheel `src` to `dst` without its members under `folder` (a zip path ending in
+  '/') and without their lines in the wheel's RECORD, atomically."""
+  prefix = folder.encode()
+  fd, tmp = tempfile.mkstemp(dir=os.path.dirname(os.path.abspath(dst)), suffix=".part")
+  os.close(fd)
+  try:
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zout:
+      for info in zin.infolist():
+        if info.filename.startswith(folder):
+          continue
+        data = zin.read(info)
+        if info.filename.endswith(".dist-info/RECORD"):
+          data = b"".join(line for line in data.splitlines(keepends=True)
+                          if not line.startswith(prefix))
+        zout.writestr(info, data)
+    os.chmod(tmp, 0o644)
+    os.replace(tmp, dst)
+  except BaseException:
+    os.remove(tmp)
+    raise
+
+
 def link(src: str, dst: str) -> list[str]:
   """Makes `dst` hold exactly the device wheels of `src` (hard links where the file system
-  allows, else copies); returns their names."""
+  allows, else copies; the `STRIPPED` ones rewritten without their folder); returns their
+  names."""
   if not os.path.isdir(src):
     raise UserError(f"no wheels in {src}: run `bash ../shared/device/wheels.sh` first")
   keep = device_wheels(os.listdir(src))
@@ -56,6 +89,9 @@ def link(src: str, dst: str) -> list[str]:
     target = os.path.join(dst, name)
     if os.path.exists(target):
       os.remove(target)
+    if distribution(name) in STRIPPED:
+      strip(os.path.join(src, name), target, STRIPPED[distribution(name)])
+      continue
     try:
       os.link(os.path.join(src, name), target)
     except OSError:
