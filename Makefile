@@ -1,6 +1,6 @@
 # hrljax: every target creates the virtual environment and installs the project on first use.
 #   make train   [BODY=ball] [AGENT=hrl] [STEPS=N] [SEED=N] [RUN=dir] [ARGS="--flag value ..."]
-#   make transfer SRC=ball DST=ant [CKPT=run dir] [HL=frozen|finetune] [LL=fresh|finetune] ...
+#   make transfer SRC=ball DST=ant [CKPT=run dir or .tgz] [HL=frozen|finetune] [LL=fresh|finetune] ...
 #   make render  [BODY=ball] [RUN=dir]
 #   make evaluate RUN=dir [LAYOUTS="fresh eval train"] [EPISODES=N]
 #   make bench   [BODY=ball] [ARGS=...]

@@ -2,7 +2,7 @@
 another body and trains that body's LL from guiding rewards only.
 
 The HL (parameters and observation normaliser) comes from SRC's newest run under `runs/` (or
-from `--ckpt <run dir>`) and stays frozen (`--hl frozen`, default) or is finetuned
+from `--ckpt <run dir>`, or from an archive of one, `--ckpt <file>.tgz`) and stays frozen (`--hl frozen`, default) or is finetuned
 (`--hl finetune`). The LL starts fresh (`--ll fresh`, default; the only choice when the two
 bodies' LL observation or action sizes differ) or from SRC's LL (`--ll finetune`). With
 `--agent flat` a flat baseline run is finetuned (or retrained) on DST instead. Every other
@@ -78,13 +78,14 @@ def _preparse(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
   return p.parse_known_args(argv)
 
 
-HELP = """usage: hrljax.transfer --src BODY --dst BODY [--ckpt RUN_DIR] [--hl frozen|finetune]
+HELP = """usage: hrljax.transfer --src BODY --dst BODY [--ckpt RUN_DIR|ARCHIVE] [--hl frozen|finetune]
                        [--ll fresh|finetune] [any hrljax.train flag]
 
 Transfers the HL trained on SRC to DST and trains DST's LL from guiding rewards only.
   --src BODY         source body; its newest run under runs/ is used unless --ckpt is given
   --dst BODY         destination body
-  --ckpt RUN_DIR     the source run directory
+  --ckpt RUN_DIR     the source run directory, or an archive of one (.tgz: unpacked once
+                     into runs/unpacked/<its name>/)
   --hl MODE          frozen (default) or finetune
   --ll MODE          fresh (default for hrl) or finetune (source LL; sizes must match;
                      default for flat agents)
@@ -127,7 +128,10 @@ def plan(argv: list[str]):
   if known.ll is not None and known.ll not in LL_MODES:
     raise UserError(f"unknown LL mode {known.ll!r}; valid: {', '.join(LL_MODES)}")
   agent = _requested_agent(rest)
-  src_dir = known.ckpt or rundir.newest_run(known.src, agent)
+  if known.ckpt and known.ckpt.endswith(rundir.ARCHIVE_SUFFIXES):
+    src_dir = rundir.unpack_run(known.ckpt)
+  else:
+    src_dir = known.ckpt or rundir.newest_run(known.src, agent)
   src = rundir.load_config(src_dir)
   if src.body != known.src:
     raise UserError(f"{src_dir} is a run of {src.body}, not of SRC={known.src}")

@@ -1,5 +1,5 @@
-"""A run directory: its file names, reading one back, creating or checking one for a run, and
-finding the newest run of a body (a transfer's source).
+"""A run directory: its file names, reading one back, creating or checking one for a run,
+finding the newest run of a body (a transfer's source) and unpacking one from an archive.
 
 Layout (written by `hrljax.run.loop.train`):
   .lock                 held (flock) by the one process training there
@@ -21,8 +21,11 @@ import functools
 import glob
 import json
 import os
+import re
 import shutil
 import sys
+import tarfile
+import tempfile
 import time
 
 import jax
@@ -205,6 +208,56 @@ def newest_run(body: str, agent: str, root: str = "runs") -> str:
     raise UserError(f"no {agent} run of {body} under {root}/; make one with "
                     f"`make train BODY={body}{extra}` or give CKPT=<run dir>")
   return max(runs)[1]
+
+
+ARCHIVE_SUFFIXES = (".tgz", ".tar.gz")
+"""What a run archive's name ends with (a gzipped tar of one run directory)."""
+UNPACKED_DIR = "unpacked"
+"""Where, under the runs root, `unpack_run` extracts archives: one folder per archive name."""
+
+
+def unpack_run(archive: str, root: str = "runs") -> str:
+  """The run directory inside `archive` (a gzipped tar of one run directory, such as a results
+  page's transfer-only source), extracted into `root/unpacked/<archive name>/` the first time,
+  atomically, and read from there after.
+
+  Raises:
+    UserError: when the archive cannot be read, holds no run or several (a run: a folder with
+      `config.json`), or its folder under `root/unpacked/` holds another run.
+  """
+  stem = re.sub(r"(\.tgz|\.tar\.gz)$", "", os.path.basename(archive))
+  out = os.path.join(root, UNPACKED_DIR, stem)
+  try:
+    with tarfile.open(archive, "r:gz") as tar:
+      configs = [m for m in tar.getmembers()
+                 if m.isfile() and os.path.basename(m.name) == CONFIG_FILE]
+      if len(configs) != 1:
+        raise UserError(f"{archive} holds {len(configs)} runs (folders with {CONFIG_FILE}); "
+                        f"CKPT= takes an archive of one run")
+      inner = os.path.dirname(configs[0].name)
+      config = tar.extractfile(configs[0]).read()
+      run_dir = os.path.join(out, inner)
+      if os.path.exists(out):
+        try:
+          with open(os.path.join(run_dir, CONFIG_FILE), "rb") as f:
+            if f.read() == config:
+              return run_dir
+        except OSError:
+          pass
+        raise UserError(f"{out} holds another run than {archive}; move it away to unpack this "
+                        f"archive, or give CKPT=<run dir>")
+      os.makedirs(os.path.dirname(out), exist_ok=True)
+      tmp = tempfile.mkdtemp(dir=os.path.dirname(out), prefix=f".{stem}-")
+      try:
+        tar.extractall(tmp, filter="data")
+        os.replace(tmp, out)
+      except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+  except (OSError, tarfile.TarError, EOFError) as e:
+    raise UserError(f"cannot read the run archive {archive}: {e}") from e
+  print(f"unpacked {archive} into {run_dir}")
+  return run_dir
 
 
 def load_population(run_dir: str) -> tuple[TrainConfig, checkpoint.Checkpoint, int]:

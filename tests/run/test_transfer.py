@@ -5,6 +5,7 @@ import dataclasses
 import json
 import os
 import re
+import tarfile
 
 import jax
 import jax.numpy as jnp
@@ -226,3 +227,46 @@ def test_the_transfer_notes_what_it_changed_and_how_to_keep_the_sources():
   assert transfer.notes(block_ant, damaged, "fresh", ["--ll-discount-mode=block"]) == []
   damaged_ball = dataclasses.replace(ball, body="damaged-ball")
   assert transfer.notes(ball, damaged_ball, "fresh", []) == []
+
+
+def _archive(path, run_dir: str, arcname: str) -> str:
+  with tarfile.open(path, "w:gz") as tar:
+    tar.add(run_dir, arcname=arcname)
+  return str(path)
+
+
+def test_a_source_archive_is_unpacked_once_and_read_like_its_run(source_run, tmp_path,
+                                                                monkeypatch, capsys):
+  """`--ckpt X.tgz`: the one run inside goes to runs/unpacked/X/ (its checkpoint reads back as
+  the source's) and is read from there the next time; another run under that name, an archive
+  of two runs and a file that is no archive are one-line errors."""
+  monkeypatch.chdir(tmp_path)
+  tgz = _archive(tmp_path / "page-source.tgz", source_run, "study/source")
+  argv = ["--src", "ball", "--dst", "damaged-ball", "--ckpt", tgz]
+  src_dir = transfer.plan([*argv, "--run", "runs/a"])[0]
+  assert src_dir == os.path.join("runs", rundir.UNPACKED_DIR, "page-source", "study", "source")
+  assert "unpacked" in capsys.readouterr().out
+  assert rundir.load_config(src_dir) == rundir.load_config(source_run)
+  _, got, _ = rundir.load_population(src_dir)
+  _, want, _ = rundir.load_population(source_run)
+  assert _same(got.hl.params, want.hl.params) and _same(got.ll.params, want.ll.params)
+  assert transfer.plan([*argv, "--run", "runs/b"])[0] == src_dir
+  assert capsys.readouterr().out == ""
+  assert sorted(os.listdir(os.path.join("runs", rundir.UNPACKED_DIR))) == ["page-source"]
+  other = _fake_run(str(tmp_path / "other"), "source", tiny_config(k=4))
+  moved = _archive(tmp_path / "elsewhere.tgz", other, "study/source")
+  os.makedirs("second")
+  os.replace(moved, "second/page-source.tgz")
+  err = _error(["--src", "ball", "--dst", "damaged-ball", "--ckpt", "second/page-source.tgz"],
+               capsys)
+  assert "holds another run than second/page-source.tgz" in err
+  two = tmp_path / "two.tgz"
+  with tarfile.open(two, "w:gz") as tar:
+    tar.add(source_run, arcname="a")
+    tar.add(other, arcname="b")
+  assert "holds 2 runs" in _error(["--src", "ball", "--dst", "ant", "--ckpt", str(two)], capsys)
+  (tmp_path / "junk.tgz").write_bytes(b"not a tar")
+  assert "cannot read the run archive" in _error(
+      ["--src", "ball", "--dst", "ant", "--ckpt", str(tmp_path / "junk.tgz")], capsys)
+  assert not [n for n in os.listdir(os.path.join("runs", rundir.UNPACKED_DIR))
+              if n.startswith(".")]
