@@ -208,7 +208,8 @@ def transfer_ant_ll() -> Study:
              _train("scratch-soft-k20-episode", "ant", ANT_DESTINATION, *SOFT_K20, *EPISODE_LL,
                     *SOFT_K20_ANT),
              _train("scripted-k20-episode", "ant", ANT_DESTINATION, *SCRIPTED, *LONG_BLOCKS,
-                    *SOFT_K20_ANT))
+                    *SOFT_K20_ANT),
+             _train("scratch-fall", "ant", ANT_DESTINATION, *SOFT_K20_ANT))
   return Study("transfer-ant-ll",
                "Ball -> ant with a frozen HL: the scripted HL that steers to the gaps (can the "
                "ant LL follow an HL that navigates, and does it beat scratch?); the default "
@@ -223,7 +224,8 @@ def transfer_ant_ll() -> Study:
                "default LL (its discount over the whole episode, Eq. (1)'s guiding reward) "
                "under the 1 s subgoals: does a fall that costs every later reward stop the "
                "ant LL's leaps and flips? And that soft HL finetuned instead of frozen over "
-               "the same LL.",
+               "the same LL. And the ant from scratch with the default settings but for that "
+               "cost of falling: does the transferred arm owe its lead to the fall reward?",
                (*arms, *soft, *episode),
                (*(Comparison(a.name, "scratch") for a in (*arms[3:], *soft[1:], *episode)),
                 Comparison("frozen-soft-k20-fall", "scratch-soft-k20-fall"),
@@ -231,7 +233,8 @@ def transfer_ant_ll() -> Study:
                 Comparison("frozen-soft-k20-episode", "scratch-soft-k20-episode"),
                 Comparison("scripted-k20-episode", "scratch-soft-k20-episode"),
                 Comparison("frozen-soft-k20-episode", "frozen-soft-k20-fall"),
-                Comparison("finetuned-soft-k20-episode", "frozen-soft-k20-episode")), EVAL_25)
+                Comparison("finetuned-soft-k20-episode", "frozen-soft-k20-episode"),
+                Comparison("frozen-soft-k20-episode", "scratch-fall")), EVAL_25)
 
 
 HL_SOURCES = (("source", ()), ("source-progress", PROGRESS), ("source-explore", EXPLORE),

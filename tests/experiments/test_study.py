@@ -181,6 +181,10 @@ def test_every_study_resolves_through_the_real_parsers(tmp_path, monkeypatch, ar
           episode.guide_form, episode.ll_fall_reward) == (20, "constant", 0.0, "average", -1.0)
   assert configio.differences(configs["transfer-ant-ll"]["finetuned-soft-k20-episode"],
                               episode) == ["freeze_hl"]
+  # the ant from scratch that pays for falling as the transferred ant LLs do, and no more
+  assert configio.differences(configs["transfer-ant-ll"]["scratch-fall"],
+                              configs["transfer-ant-ll"]["scratch"]) == ["ll_fall_reward"]
+  assert configs["transfer-ant-ll"]["scratch-fall"].ll_fall_reward == episode.ll_fall_reward
   if arena == "full":  # evaluations cost the ant's calls more than training at every 10 updates
     assert episode.eval_every == configs["transfer-ant-ll"]["scratch"].eval_every == 25
     assert (configs["fig3"]["hrl-ant"].eval_every, configs["fig3"]["hrl-ball"].eval_every) == (
