@@ -2,14 +2,15 @@
 another body and trains that body's LL from guiding rewards only.
 
 The HL (parameters and observation normaliser) comes from SRC's newest run under `runs/` (or
-from `--ckpt <run dir>`, or from an archive of one, `--ckpt <file>.tgz`) and stays frozen (`--hl frozen`, default) or is finetuned
-(`--hl finetune`). The LL starts fresh (`--ll fresh`, default; the only choice when the two
-bodies' LL observation or action sizes differ) or from SRC's LL (`--ll finetune`). With
+from `--ckpt <run dir>`, or from an archive of one run, `--ckpt <file>.tgz`) and stays frozen
+(`--hl frozen`, default) or is finetuned (`--hl finetune`). The LL starts fresh (`--ll fresh`,
+default; the only choice when the two bodies' LL observation or action sizes differ) or from
+SRC's LL (`--ll finetune`). With
 `--agent flat` a flat baseline run is finetuned (or retrained) on DST instead. Every other
-`TrainConfig` field is a flag, defaulting to the source run's value, but for a fresh LL on a
-body that can fall from a source whose body cannot (ball -> ant), whose discount, guiding
-reward and fall reward default to `FALLING_LL`; the arena, control step and HL inputs must
-match the source.
+`TrainConfig` field is a flag, defaulting to the source run's value (but a fresh LL on a body
+that can fall, from a source whose body cannot, as in ball -> ant, takes the discount, guiding
+reward and fall reward of `FALLING_LL`); the arena, control step and HL inputs must match the
+source.
 """
 
 from __future__ import annotations
@@ -78,8 +79,8 @@ def _preparse(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
   return p.parse_known_args(argv)
 
 
-HELP = """usage: hrljax.transfer --src BODY --dst BODY [--ckpt RUN_DIR|ARCHIVE] [--hl frozen|finetune]
-                       [--ll fresh|finetune] [any hrljax.train flag]
+HELP = """usage: hrljax.transfer --src BODY --dst BODY [--ckpt RUN_DIR|ARCHIVE]
+                       [--hl frozen|finetune] [--ll fresh|finetune] [any hrljax.train flag]
 
 Transfers the HL trained on SRC to DST and trains DST's LL from guiding rewards only.
   --src BODY         source body; its newest run under runs/ is used unless --ckpt is given

@@ -176,7 +176,8 @@ SOFT_LL = {"ll_discount_mode": "block", "ll_boundary_discount": 0.5, "guide_form
 
 
 def _planned_ll(tmp_path, body: str, dst: str, *flags: str) -> tuple:
-  src = _fake_run(str(tmp_path), f"src-{body}-{dst}-{len(flags)}", tiny_config(body=body, **SOFT_LL))
+  src = _fake_run(str(tmp_path), f"src-{body}-{dst}-{len(flags)}",
+                  tiny_config(body=body, **SOFT_LL))
   cfg = transfer.plan(["--src", body, "--dst", dst, "--ckpt", src, "--run",
                        str(tmp_path / f"to-{dst}-{len(flags)}"), *flags])[2]
   return cfg.ll_discount_mode, cfg.ll_boundary_discount, cfg.guide_form, cfg.ll_fall_reward
