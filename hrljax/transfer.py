@@ -6,10 +6,10 @@ from `--ckpt <run dir>`, or from an archive of one run, `--ckpt <file>.tgz`) and
 (`--hl frozen`, default) or is finetuned (`--hl finetune`). The LL starts fresh (`--ll fresh`,
 default; the only choice when the two bodies' LL observation or action sizes differ) or from
 SRC's LL (`--ll finetune`). With `--agent flat` a flat baseline run is finetuned (or retrained)
-on DST instead. Every other `TrainConfig` field is a flag, defaulting to the source run's value (but a fresh LL on a body
-that can fall, from a source whose body cannot, as in ball -> ant, takes the discount, guiding
-reward and fall reward of `FALLING_LL`); the arena, control step and HL inputs must match the
-source.
+on DST instead. Every other `TrainConfig` field is a flag, defaulting to the source run's value
+(but a fresh LL on a body that can fall, from a source whose body cannot, as in ball -> ant,
+takes the discount, guiding reward and fall reward of `FALLING_LL`); the arena, control step
+and HL inputs must match the source.
 """
 
 from __future__ import annotations
