@@ -2,8 +2,8 @@
 
     python -m experiments.study NAME [--seeds 0 1 2 3 4] [--budget-s 540] [--arena short|full]
         [--root runs/studies] [--jobs N] [--steps N] [--args "train flags"] [--out DIR]
-        [--pack OUT_DIR] [--unpack TGZ ...] [--only arm,arm] [--report-only [--merge ROOT ...]]
-        [--gpu-memory F]
+        [--pack OUT_DIR [--pack-policies]] [--unpack TGZ ...] [--only arm,arm]
+        [--report-only [--merge ROOT ...]] [--gpu-memory F]
 
 A `Study` is a tuple of `Arm`s: each arm is one population run (one member per seed) of
 `hrljax.train` or of `hrljax.transfer` from another arm's run, in `ROOT/NAME/<arm>`. The
@@ -35,7 +35,9 @@ and the logs) and `NAME-sources.tgz` (the arms other arms transfer from, with th
 checkpoint: a complete source without its optimiser states, for transfers only, a third of the
 size; an incomplete one whole, to resume) and `NAME-resume.tgz` (every other incomplete arm whole
 with its newest checkpoint) to OUT, each split into `.partN` files under `PACK_LIMIT` bytes when
-larger.
+larger; with `--pack-policies` also `NAME-policies.tgz` (every other complete arm as a
+transfer-only copy: its final policies, to render or evaluate where the checkpoint was not
+trained).
 `--unpack` restores such archives under ROOT (runs already there are kept; a run in `-runs.tgz`
 and in another archive comes from the other, with its checkpoint), so a later call on a fresh
 machine resumes and transfers from them.
@@ -981,23 +983,40 @@ def _add_resumable(tasks: tuple[Task, ...], name: str) -> Callable[[tarfile.TarF
   return add
 
 
+def _add_transfer_only(tar: tarfile.TarFile, task: Task, name: str) -> int:
+  """Adds a complete arm as a transfer-only copy (`hrljax.run.rundir.transfer_only_copy`: its
+  newest checkpoint without optimiser states, a third of the size); returns its update."""
+  from hrljax.run import rundir
+
+  with tempfile.TemporaryDirectory() as tmp:
+    update = rundir.transfer_only_copy(task.run_dir, os.path.join(tmp, task.arm))
+    tar.add(os.path.join(tmp, task.arm), f"{name}/{task.arm}")
+  return update
+
+
 def _add_sources(tasks: tuple[Task, ...], name: str,
                  log: Callable[[str], None]) -> Callable[[tarfile.TarFile], None]:
-  """Adds each source arm with its newest checkpoint: a complete one as a transfer-only copy
-  (`hrljax.run.rundir.transfer_only_copy`: no optimiser states, a third of the size), an
-  incomplete one whole, to resume."""
-  from hrljax.run import checkpoint, rundir
-
+  """Adds each source arm with its newest checkpoint: a complete one as a transfer-only copy,
+  an incomplete one whole, to resume."""
   def add(tar: tarfile.TarFile) -> None:
     for t in tasks:
       if status(t) == COMPLETE:
-        with tempfile.TemporaryDirectory() as tmp:
-          update = rundir.transfer_only_copy(t.run_dir, os.path.join(tmp, t.arm))
-          tar.add(os.path.join(tmp, t.arm), f"{name}/{t.arm}")
+        update = _add_transfer_only(tar, t, name)
         log(f"pack: source {t.arm} (complete) for transfers only, update {update} without "
             f"its optimiser states")
         continue
       _add_resumable((t,), name)(tar)
+  return add
+
+
+def _add_policies(tasks: tuple[Task, ...], name: str,
+                  log: Callable[[str], None]) -> Callable[[tarfile.TarFile], None]:
+  """Adds each complete arm as a transfer-only copy: its final policies, to render, evaluate
+  or draw elsewhere."""
+  def add(tar: tarfile.TarFile) -> None:
+    for t in tasks:
+      update = _add_transfer_only(tar, t, name)
+      log(f"pack: {t.arm} (complete) policies only, update {update}")
   return add
 
 
@@ -1020,11 +1039,12 @@ def _pack_archive(path: str, add: Callable[[tarfile.TarFile], None], files: list
 
 
 def pack(study: Study, tasks: tuple[Task, ...], report_dir: str, out: str,
-         log: Callable[[str], None] = print) -> list[str]:
+         log: Callable[[str], None] = print, policies: bool = False) -> list[str]:
   """Writes the report files, `NAME-runs.tgz`, `NAME-sources.tgz` (source arms that have a
-  checkpoint) and `NAME-resume.tgz` (the other arms that are incomplete and have one) to `out`,
-  at most `PACK_FILES` files; returns them. Archives that would need more files are left out,
-  saying so."""
+  checkpoint), `NAME-resume.tgz` (the other arms that are incomplete and have one) and, with
+  `policies`, `NAME-policies.tgz` (the other complete arms, transfer-only copies) to `out`, at
+  most `PACK_FILES` files, in that order of precedence; returns them. Archives that would need
+  more files are left out, saying so."""
   os.makedirs(out, exist_ok=True)
   files = []
   for name in REPORT_FILES:
@@ -1040,6 +1060,12 @@ def pack(study: Study, tasks: tuple[Task, ...], report_dir: str, out: str,
   if resumable:
     _pack_archive(os.path.join(out, f"{study.name}-resume.tgz"),
                   _add_resumable(resumable, study.name), files, "the incomplete arms", log)
+  done = tuple(t for t in tasks if t.arm not in study.sources and _has_checkpoint(t)
+               and status(t) == COMPLETE)
+  if policies and done:
+    _pack_archive(os.path.join(out, f"{study.name}-policies.tgz"),
+                  _add_policies(done, study.name, log), files, "the complete arms' policies",
+                  log)
   for f in files:
     log(f"packed {f} ({os.path.getsize(f) / 2**20:.1f} MiB)")
   return files
@@ -1109,6 +1135,9 @@ def parse(argv: list[str]) -> argparse.Namespace:
   p.add_argument("--args", default="", help="flags every arm gets, e.g. '--num-envs 1024'")
   p.add_argument("--out", default=None, help="the report's folder (default ROOT/NAME/report)")
   p.add_argument("--pack", default=None, metavar="OUT_DIR")
+  p.add_argument("--pack-policies", action="store_true",
+                 help="with --pack: also NAME-policies.tgz, every complete arm that is not a "
+                      "source as a transfer-only copy, to render or evaluate on another machine")
   p.add_argument("--unpack", nargs="+", default=[], metavar="TGZ",
                  help="archives of an earlier --pack to restore under ROOT first")
   p.add_argument("--only", default=None, help="run only these arms (comma-separated)")
@@ -1166,6 +1195,8 @@ def _check_options(args: argparse.Namespace) -> None:
       check_writable_dir(path, what)
   if args.merge and not args.report_only:
     raise UserError("--merge only reports: give --report-only too")
+  if args.pack_policies and args.pack is None:
+    raise UserError("--pack-policies adds to a pack: give --pack OUT_DIR too")
   missing = [root for root in args.merge if not os.path.isdir(os.path.join(root, args.name))]
   if missing:
     raise UserError(f"--merge: no {args.name} study under {', '.join(missing)}")
@@ -1218,7 +1249,7 @@ def main(argv: list[str], studies: Mapping[str, Study] | None = None) -> int:
   print(markdown(data))
   print(f"report: {out}/{{{','.join(REPORT_FILES)}}}")
   if args.pack:
-    pack(study, tasks, out, args.pack)
+    pack(study, tasks, out, args.pack, policies=args.pack_policies)
   return 1 if FAILED in outcome.values() else 0
 
 

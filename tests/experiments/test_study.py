@@ -563,6 +563,8 @@ def test_runs_of_other_seeds_under_other_roots_report_as_one_population(tmp_path
   assert "--merge only reports: give --report-only too" in capsys.readouterr().err
   assert cli(run, [*argv[:-3], str(tmp_path / "c"), *argv[-2:]]) == 2
   assert f"--merge: no rep study under {tmp_path / 'c'}" in capsys.readouterr().err
+  assert cli(run, [*argv, "--pack-policies"]) == 2
+  assert "--pack-policies adds to a pack: give --pack OUT_DIR too" in capsys.readouterr().err
 
 
 def test_archives_over_the_limit_come_in_parts_that_unpack(tmp_path):
@@ -629,13 +631,14 @@ def test_a_tiny_study_end_to_end(tmp_path, capsys):
   # 3. The command line: everything is skipped (nothing rewritten), reported and packed.
   before = _files(os.path.join(root, "tiny"))
   argv = ["tiny", "--root", root, "--arena", "short", "--jobs", "1", "--seeds", "0", "1",
-          "--args", " ".join(TINY_FLAGS), "--pack", str(tmp_path / "pack")]
+          "--args", " ".join(TINY_FLAGS), "--pack", str(tmp_path / "pack"), "--pack-policies"]
   assert study.main(argv, studies={"tiny": TINY}) == 0
   printed = capsys.readouterr().out
   assert "[source] complete (160 env steps per member), skipped" in printed
   assert "all 3 arms complete" in printed
   assert ("pack: source source (complete) for transfers only, update 2 without its optimiser "
           "states") in printed
+  assert "pack: moved (complete) policies only, update 2" in printed
   after = _files(os.path.join(root, "tiny"))
   assert {p: t for p, t in after.items() if "/report/" not in p} == before
   _check_report(tmp_path, source, moved)
@@ -685,7 +688,12 @@ def _check_report(tmp_path, source: str, moved: str) -> None:
 
 def _check_pack(pack, source: str) -> None:
   files = sorted(os.listdir(pack))
-  assert files == ["curves.png", "table.json", "table.md", "tiny-runs.tgz", "tiny-sources.tgz"]
+  assert files == ["curves.png", "table.json", "table.md", "tiny-policies.tgz", "tiny-runs.tgz",
+                   "tiny-sources.tgz"]
+  with tarfile.open(pack / "tiny-policies.tgz") as tar:  # the complete arms that are no source
+    names = tar.getnames()
+  assert {n.split("/")[1] for n in names} == {"moved", "scratch"}
+  assert "tiny/moved/TRANSFER_ONLY" in names and "tiny/scratch/checkpoints/2" in names
   with tarfile.open(pack / "tiny-runs.tgz") as tar:
     names = tar.getnames()
   assert {n.split("/")[1] for n in names} == {"source", "moved", "scratch"}
