@@ -1060,9 +1060,9 @@ def pack(study: Study, tasks: tuple[Task, ...], report_dir: str, out: str,
   if resumable:
     _pack_archive(os.path.join(out, f"{study.name}-resume.tgz"),
                   _add_resumable(resumable, study.name), files, "the incomplete arms", log)
-  done = tuple(t for t in tasks if t.arm not in study.sources and _has_checkpoint(t)
-               and status(t) == COMPLETE)
-  if policies and done:
+  done = tuple(t for t in tasks if policies and t.arm not in study.sources
+               and _has_checkpoint(t) and status(t) == COMPLETE)
+  if done:
     _pack_archive(os.path.join(out, f"{study.name}-policies.tgz"),
                   _add_policies(done, study.name, log), files, "the complete arms' policies",
                   log)

@@ -44,6 +44,12 @@ on 2 of 3 seeds where the ant from scratch never got there in 80M env steps
 (results/ball-to-ant-gpu-h100-2026-12-23); with the source's block discount the ant LLs leapt
 and flipped (results/transfer-ant-ll-gpu-h200-2026-12-22)."""
 
+
+def _flags_text(pairs) -> str:
+  """(flag, value) pairs as a command line's words: '--ll-fall-reward -1 ...'."""
+  return " ".join(f"{flag} {value:g}" if isinstance(value, float) else f"{flag} {value}"
+                  for flag, value in pairs)
+
 MUST_MATCH = ("env", "k", "net.conv_features", "net.conv_patches", "net.hl_hidden")
 """Fields a transferred HL needs unchanged: the arena, control step and every env setting
 (the HL's inputs and the task), the subgoal period, and the HL network's shape."""
@@ -93,8 +99,8 @@ Transfers the HL trained on SRC to DST and trains DST's LL from guiding rewards 
                      the transfer from source member i; the seeds default to the source's)
 The remaining flags are those of `python -m hrljax.train --help`; they default to the source
 run's values (seed, total steps, num envs, PPO settings ...), except that a fresh LL on a body
-that can fall from one that cannot (ball -> ant) takes --ll-discount-mode constant
---ll-boundary-discount 0 --guide-form average --ll-fall-reward -1 unless given."""
+that can fall from one that cannot (ball -> ant) takes
+""" + _flags_text((flag, value) for flag, _, value in FALLING_LL) + "\nunless given."
 
 
 def _check_body(name: str, what: str) -> None:
@@ -193,10 +199,8 @@ def notes(src: TrainConfig, dst: TrainConfig, ll_mode: str, argv: list[str]) -> 
                if not _given(argv, flag) and getattr(src, field) != value]
     if not changed:
       return []
-    now = " ".join(f"{flag} {value:g}" if isinstance(value, float) else f"{flag} {value}"
-                   for flag, _, value in changed)
-    was = " ".join(f"{flag} {old:g}" if isinstance(old, float) else f"{flag} {old}"
-                   for flag, old, _ in changed)
+    now = _flags_text((flag, value) for flag, _, value in changed)
+    was = _flags_text((flag, old) for flag, old, _ in changed)
     return [f"note: the {dst.body} can fall and the {src.body} could not: its fresh LL takes "
             f"{now} (results/ball-to-ant-gpu-h100-2026-12-23); give {was} to keep the "
             f"source's"]
