@@ -170,6 +170,11 @@ SOFT_K20_ANT = ("--ll-fall-reward", FALL_REWARD)
 SCRIPTED_SOFT_K20 = (*SOFT_K20_LL, *LONG_BLOCKS)
 """`SOFT_K20`'s LL settings without its HL entropy schedule, for the scripted HL (it has none
 to train)."""
+ANT_WARMUP = ("--hl-warmup-steps", "20000000")
+"""The HL not updated for the first 20M env steps (the default's 5M): the ant from scratch's HL
+settled on one direction by 8M on the GPU, while its LL walked 1.6 m
+(results/ball-to-ant-gpu-h100-2026-12-23, seed 0); held back, its near-uniform subgoals train
+the LL on every direction first, as a ball HL's varied subgoals do in the transfer."""
 EPISODE_LL = ("--ll-discount-mode", "constant", "--ll-boundary-discount", "0",
               "--guide-form", "average")
 """The default LL under the soft source's HL: its discount runs over the whole episode, so that
@@ -209,7 +214,8 @@ def transfer_ant_ll() -> Study:
                     *SOFT_K20_ANT),
              _train("scripted-k20-episode", "ant", ANT_DESTINATION, *SCRIPTED, *LONG_BLOCKS,
                     *SOFT_K20_ANT),
-             _train("scratch-fall", "ant", ANT_DESTINATION, *SOFT_K20_ANT))
+             _train("scratch-fall", "ant", ANT_DESTINATION, *SOFT_K20_ANT),
+             _train("scratch-fall-warmup", "ant", ANT_DESTINATION, *SOFT_K20_ANT, *ANT_WARMUP))
   return Study("transfer-ant-ll",
                "Ball -> ant with a frozen HL: the scripted HL that steers to the gaps (can the "
                "ant LL follow an HL that navigates, and does it beat scratch?); the default "
@@ -225,7 +231,9 @@ def transfer_ant_ll() -> Study:
                "under the 1 s subgoals: does a fall that costs every later reward stop the "
                "ant LL's leaps and flips? And that soft HL finetuned instead of frozen over "
                "the same LL. And the ant from scratch with the default settings but for that "
-               "cost of falling: does the transferred arm owe its lead to the fall reward?",
+               "cost of falling: does the transferred arm owe its lead to the fall reward? And "
+               "that ant with its HL held back for the first 20M env steps, so that its LL "
+               "learns every direction before the HL settles on one.",
                (*arms, *soft, *episode),
                (*(Comparison(a.name, "scratch") for a in (*arms[3:], *soft[1:], *episode)),
                 Comparison("frozen-soft-k20-fall", "scratch-soft-k20-fall"),
@@ -234,7 +242,8 @@ def transfer_ant_ll() -> Study:
                 Comparison("scripted-k20-episode", "scratch-soft-k20-episode"),
                 Comparison("frozen-soft-k20-episode", "frozen-soft-k20-fall"),
                 Comparison("finetuned-soft-k20-episode", "frozen-soft-k20-episode"),
-                Comparison("frozen-soft-k20-episode", "scratch-fall")), EVAL_25)
+                Comparison("frozen-soft-k20-episode", "scratch-fall"),
+                Comparison("frozen-soft-k20-episode", "scratch-fall-warmup")), EVAL_25)
 
 
 HL_SOURCES = (("source", ()), ("source-progress", PROGRESS), ("source-explore", EXPLORE),

@@ -185,6 +185,10 @@ def test_every_study_resolves_through_the_real_parsers(tmp_path, monkeypatch, ar
   assert configio.differences(configs["transfer-ant-ll"]["scratch-fall"],
                               configs["transfer-ant-ll"]["scratch"]) == ["ll_fall_reward"]
   assert configs["transfer-ant-ll"]["scratch-fall"].ll_fall_reward == episode.ll_fall_reward
+  # and the same ant with its HL held back for 20M env steps instead of the GPU default's 5M
+  assert configio.differences(configs["transfer-ant-ll"]["scratch-fall-warmup"],
+                              configs["transfer-ant-ll"]["scratch-fall"]) == ["hl_warmup_steps"]
+  assert configs["transfer-ant-ll"]["scratch-fall-warmup"].hl_warmup_steps == 20_000_000
   if arena == "full":  # evaluations cost the ant's calls more than training at every 10 updates
     assert episode.eval_every == configs["transfer-ant-ll"]["scratch"].eval_every == 25
     assert (configs["fig3"]["hrl-ant"].eval_every, configs["fig3"]["hrl-ball"].eval_every) == (
