@@ -340,19 +340,20 @@ def _compiled_together(fn: Callable[..., Any], name: str) -> Callable[..., Any]:
 def jit(pop, where: Placement) -> Jitted:
   """`pop`'s (a `Population`) init, restart, update and evaluation jitted with the shardings of
   `where`: states come out placed (`Placement.state`), metrics and evaluations replicated (a
-  few scalars per member, which every process can then read)."""
+  few scalars per member, which every process can then read). Only `init` is traced here, for
+  the state's shape: the outputs' replicated sharding is one prefix for their whole tree, so
+  that update and evaluation are traced once, when they are first lowered (tracing each for
+  its output's shape as well cost a 4-device CPU run 35 of its 100 s)."""
   keys = jax.ShapeDtypeStruct((pop.size, 2), np.uint32)
   shape = jax.eval_shape(pop.init, keys)
   state = where.state(shape)
-  metrics = where.replicate(jax.eval_shape(pop.update, shape)[1])
   init = jax.jit(pop.init)
   restart = _compiled_together(jax.jit(pop.restart, out_shardings=state), "restart")
   update = _compiled_together(jax.jit(pop.update, in_shardings=(state,),
-                                      out_shardings=(state, metrics), donate_argnums=0),
+                                      out_shardings=(state, where.replicated), donate_argnums=0),
                               "update")
-  hl = None if shape.hl is None else shape.hl.params
-  evaluate = _compiled_together(jax.jit(pop.evaluate_params, out_shardings=where.replicate(
-      jax.eval_shape(pop.evaluate_params, hl, shape.ll.params, keys))), "evaluate")
+  evaluate = _compiled_together(jax.jit(pop.evaluate_params, out_shardings=where.replicated),
+                                "evaluate")
 
   def placed_init(keys, hl=None, ll=None):
     return where.put(init(keys, hl, ll), state)
