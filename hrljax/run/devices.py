@@ -343,7 +343,7 @@ def jit(pop, where: Placement) -> Jitted:
   few scalars per member, which every process can then read). Only `init` is traced here, for
   the state's shape: the outputs' replicated sharding is one prefix for their whole tree, so
   that update and evaluation are traced once, when they are first lowered (tracing each for
-  its output's shape as well cost a 4-device CPU run 35 of its 100 s)."""
+  its output's shape as well made a resumed 4-device CPU run take 99 s instead of 67 s)."""
   keys = jax.ShapeDtypeStruct((pop.size, 2), np.uint32)
   shape = jax.eval_shape(pop.init, keys)
   state = where.state(shape)
