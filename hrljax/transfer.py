@@ -50,6 +50,7 @@ def _flags_text(pairs) -> str:
   return " ".join(f"{flag} {value:g}" if isinstance(value, float) else f"{flag} {value}"
                   for flag, value in pairs)
 
+
 MUST_MATCH = ("env", "k", "net.conv_features", "net.conv_patches", "net.hl_hidden")
 """Fields a transferred HL needs unchanged: the arena, control step and every env setting
 (the HL's inputs and the task), the subgoal period, and the HL network's shape."""
