@@ -175,7 +175,9 @@ ANT_WARMUP = ("--hl-warmup-steps", "20000000")
 settled on one direction by 8M on the GPU, while its LL walked 1.6 m
 (results/ball-to-ant-gpu-h100-2026-12-23, seed 0); held back, its near-uniform subgoals train
 the LL on every direction first, as a ball HL's varied subgoals do in the transfer. An arm for
-the full arena: within the short arena's 3M env steps the HL never trains."""
+the full arena: within the short arena's 3M env steps the HL never trains. Measured
+(results/ball-to-ant-warmup-gpu-h200-2026-12-23): the LL learned to follow them, and the HL
+still settled on east within about 50 updates of starting; never 50% in 60M."""
 EPISODE_LL = ("--ll-discount-mode", "constant", "--ll-boundary-discount", "0",
               "--guide-form", "average")
 """The default LL under the soft source's HL: its discount runs over the whole episode, so that
