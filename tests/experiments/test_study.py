@@ -71,7 +71,7 @@ def _resolve(study_: Study, opts: Options) -> dict[str, TrainConfig]:
 
 
 RECORDED = ("ball-to-ant-gpu-h100-2026-12-23", "transfer-ant-ll-episode-gpu-h100-2026-12-23",
-            "transfer-ant-ll-gpu-h200-2026-12-22")
+            "transfer-ant-ll-gpu-h200-2026-12-22", "ball-to-ant-warmup-gpu-h200-2026-12-23")
 """The results pages whose `runs.tgz` holds `transfer-ant-ll` runs made on the GPU."""
 RESULTS = os.path.join(os.path.dirname(__file__), "..", "..", "results")
 
