@@ -249,6 +249,39 @@ def transfer_ant_ll() -> Study:
                 Comparison("frozen-soft-k20-episode", "scratch-fall-warmup")), EVAL_25)
 
 
+SOFT_SOURCE = {"short": 1_000_000, "full": 24_000_000}
+"""The soft ball source's budget in the GPU's ball -> ant runs (`transfer-ant-ll`'s
+`source-soft-k20 --steps 24000000`): 50% held-out success at 9.8-12.3M on 4 of seeds 0-4."""
+ANT_VIA_BALL = {"short": 3_000_000, "full": 100_000_000}
+"""The ant source made from the ball: the finetuned ball -> ant arm ended at 93 / 32 / 82% at
+60M (results/ball-to-ant-gpu-h100-2026-12-23, still rising); issue 18 asks >= 80% on every
+member."""
+
+
+def fig4_damaged_ant_via_ball() -> Study:
+  """`fig4-damaged-ant` with an ant source that learns: the ant from scratch never passes 50% in
+  80M (its HL settles on east, results/ball-to-ant-warmup-gpu-h200-2026-12-23), so the ant source
+  is the soft ball source's HL finetuned over a fresh ant LL (`transfer-ant-ll`'s
+  `finetuned-soft-k20-episode`, to 100M); its HL then moves to each welded ant, frozen or
+  finetuned, over a fresh LL, against that body from scratch (`fig4-damaged-ant`'s arms)."""
+  arms = [_train("ball-source", "ball", SOFT_SOURCE, *SOFT_K20),
+          _transfer("source", "ball-source", "ball", "ant", ANT_VIA_BALL, *FINETUNE_FRESH,
+                    *EPISODE_LL, *SOFT_K20_ANT)]
+  comparisons = []
+  for legs in ("3legs", "2legs", "1leg"):
+    body = f"ant-{legs}"
+    scratch = _train(f"{body}-scratch", body, ANT_DESTINATION)
+    moved = [_hrl_transfer("source", "ant", body, hl, "fresh", ANT_DESTINATION, f"{body}-")
+             for hl in ("frozen", "finetune")]
+    arms += [scratch, *moved]
+    comparisons += [Comparison(m.name, scratch.name) for m in moved]
+  return Study("fig4-damaged-ant-via-ball",
+               "Figure 4 (middle) with an ant source that learns: the soft ball source's HL "
+               "finetuned over a fresh ant LL is the ant source; its HL moved to ants with "
+               "legs welded (3, 2, 1 left), frozen or finetuned, each with a fresh LL, against "
+               "each body from scratch.", tuple(arms), tuple(comparisons), EVAL_25)
+
+
 HL_SOURCES = (("source", ()), ("source-progress", PROGRESS), ("source-explore", EXPLORE),
               ("source-block-explore", (*PROGRESS, *BLOCK, *EXPLORE)),
               ("source-block-k20-explore", (*PROGRESS, *BLOCK, *EXPLORE, *LONG_BLOCKS)),
@@ -288,5 +321,5 @@ def hl_navigation() -> Study:
 
 STUDIES = {s.name: s for s in (fig4_damaged_ball(), fig4_damaged_ant(), fig4_ball_to_ant(),
                                fig3(), fig5_k(), fig7_metric(), transfer_ant_ll(),
-                               hl_navigation())}
+                               hl_navigation(), fig4_damaged_ant_via_ball())}
 """Every study by name."""

@@ -61,6 +61,9 @@ def _resolve(study_: Study, opts: Options) -> dict[str, TrainConfig]:
       assert cfg.freeze_hl == (src.hierarchical and hl == "frozen")
       assert ll == (_value(argv, "--ll") if "--ll" in argv else
                     "fresh" if src.hierarchical else "finetune")
+      if task.arm in study_.sources:  # a transfer that others transfer from
+        os.makedirs(task.run_dir)
+        configio.save(cfg, os.path.join(task.run_dir, "config.json"))
     assert cfg.member_seeds == SEEDS and cfg.seed == 0
     assert cfg.total_steps == study_.arm(task.arm).steps[opts.arena]
     flags = (*study_.arena_flags.get(opts.arena, ()), *study_.arm(task.arm).flags)
@@ -189,6 +192,23 @@ def test_every_study_resolves_through_the_real_parsers(tmp_path, monkeypatch, ar
   assert configio.differences(configs["transfer-ant-ll"]["scratch-fall-warmup"],
                               configs["transfer-ant-ll"]["scratch-fall"]) == ["hl_warmup_steps"]
   assert configs["transfer-ant-ll"]["scratch-fall-warmup"].hl_warmup_steps == 20_000_000
+  # the damaged ants' source made from the ball: the finetuned ball -> ant arm, its HL then
+  # moved on as fig4-damaged-ant's ant source's is, against the same scratch arms
+  via = configs["fig4-damaged-ant-via-ball"]
+  steps = ["total_steps"] if arena == "full" else []  # the short arena's budgets are the same
+  assert configio.differences(via["ball-source"],
+                              configs["transfer-ant-ll"]["source-soft-k20"]) == steps
+  assert configio.differences(via["source"], episode) == ["freeze_hl", *steps]
+  assert (via["source"].body, via["source"].freeze_hl) == ("ant", False)
+  for legs in ("3legs", "2legs", "1leg"):
+    body = f"ant-{legs}"
+    frozen, finetuned = via[f"{body}-frozen-fresh"], via[f"{body}-finetune-fresh"]
+    assert (frozen.body, frozen.freeze_hl, finetuned.freeze_hl) == (body, True, False)
+    assert configio.differences(frozen, dataclasses.replace(via["source"], body=body)) == [
+        "freeze_hl", *steps]
+    assert via[f"{body}-scratch"] == configs["fig4-damaged-ant"][f"{body}-scratch"]
+  assert via["source"].total_steps == (100_000_000 if arena == "full" else 3_000_000)
+  assert via["ball-source"].total_steps == (24_000_000 if arena == "full" else 1_000_000)
   if arena == "full":  # evaluations cost the ant's calls more than training at every 10 updates
     assert episode.eval_every == configs["transfer-ant-ll"]["scratch"].eval_every == 25
     assert (configs["fig3"]["hrl-ant"].eval_every, configs["fig3"]["hrl-ball"].eval_every) == (
