@@ -348,6 +348,22 @@ def test_parallel_jobs_start_a_transfer_when_its_source_ends(tmp_path):
   assert set(out.values()) == {COMPLETE}
 
 
+CHAIN = Study("chain", "a source that is itself a transfer (fig4-damaged-ant-via-ball's ant)",
+              (_arm("far", source="mid"), _arm("mid", source="s"), _arm("s"), _arm("b")))
+
+
+def test_a_transfer_of_a_transfer_waits_for_both(tmp_path):
+  tasks = study.plan(CHAIN, Options(seeds=(0,), root=str(tmp_path)))
+  assert [t.arm for t in tasks] == ["s", "b", "mid", "far"]
+  assert _value(tasks[3].argv, "--ckpt") == os.path.join(str(tmp_path), "chain", "mid")
+  clock, lines = FakeClock(), []
+  launch = FakeLauncher(clock, {"s": 10, "b": 40, "mid": 10, "far": 5})
+  out = _schedule(tasks, launch, clock, 3, Budget(), lines)
+  assert launch.started == [("s", 0, None), ("b", 0, None), ("mid", 10, None),
+                            ("far", 20, None)]
+  assert set(out.values()) == {COMPLETE}
+
+
 def test_a_transfer_waits_for_its_source_to_exit(tmp_path):
   """A source that has written its summary (complete) 3 s before it exits: when another arm
   ends in between (b at 8 s), the transfer still starts only once the source has ended."""
