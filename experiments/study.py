@@ -74,7 +74,8 @@ import numpy as np
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from experiments.summarize import half_verdict, within_half, write_markdown  # noqa: E402
+from experiments.summarize import (half_verdict, median_ratio, ratio_bound, sooner,  # noqa: E402
+                                  within_half, write_markdown)
 from hrljax.run import metrics  # noqa: E402
 from hrljax.run.errors import ArgumentParser, UserError, check_writable_dir, cli  # noqa: E402
 from hrljax.run.rundir import CHECKPOINT_DIR, CONFIG_FILE, load_config, read_summary  # noqa: E402
@@ -686,10 +687,12 @@ def x_at_equal_steps(a: list[list[float]], b: list[list[float]]
 
 
 def compare(arm: dict, base: dict, c: Comparison) -> dict:
-  """Per seed both arms have: steps to 50% of each, their ratio and whether the arm's are at
-  most half the baseline's (`experiments.summarize.within_half`: against a baseline that never
-  reached 50%, at most half the env steps it trained), and their x reached at equal env steps
-  (`x_at_equal_steps`), which still tells them apart where neither reached 50%."""
+  """Per seed both arms have: steps to 50% of each, their ratio (or, against a baseline that
+  never reached 50%, a bound above it: `experiments.summarize.ratio_bound`), whether the arm's
+  are fewer (`sooner`) and at most half the baseline's (`within_half`: against a baseline that
+  never reached 50%, at most half the env steps it trained), and their x reached at equal env
+  steps (`x_at_equal_steps`), which still tells them apart where neither reached 50%. Over the
+  seeds: how many were sooner and within half, and the median ratio (`median_ratio`)."""
   mine = {m["seed"]: m for m in arm.get("members", [])}
   theirs = {m["seed"]: m for m in base.get("members", [])}
   trained = base.get("env_steps", 0)
@@ -697,12 +700,16 @@ def compare(arm: dict, base: dict, c: Comparison) -> dict:
   for seed in [s for s in mine if s in theirs]:
     a, b = mine[seed]["steps_to_50"], theirs[seed]["steps_to_50"]
     at, xa, xb = x_at_equal_steps(mine[seed].get("x_curve", []), theirs[seed].get("x_curve", []))
+    bound, exact = ratio_bound(a, b, trained)
     rows.append({"seed": seed, "steps_to_50": a, "baseline_steps_to_50": b,
-                 "ratio": a / b if a is not None and b is not None else None,
+                 "ratio": bound, "ratio_exact": exact, "sooner": sooner(a, b, trained),
                  "half": within_half(a, b, trained), "verdict": half_verdict(a, b, trained),
                  "x_at_steps": at, "x_reached": xa, "baseline_x_reached": xb})
+  median, median_exact = median_ratio([(r["ratio"], r["ratio_exact"]) for r in rows])
   return {"arm": c.arm, "baseline": c.baseline, "per_seed": rows,
-          "seeds_half": sum(r["half"] for r in rows), "seeds": len(rows)}
+          "seeds_half": sum(r["half"] for r in rows),
+          "seeds_sooner": sum(r["sooner"] for r in rows), "seeds": len(rows),
+          "median_ratio": median, "median_ratio_exact": median_exact}
 
 
 def report_data(study: Study, tasks: tuple[Task, ...], opts: Options,
@@ -807,14 +814,22 @@ def _behaviour_row(name: str, r: dict) -> str:
 def _comparison_rows(c: dict) -> list[str]:
   rows = []
   for r in c["per_seed"]:
-    ratio = "-" if r["ratio"] is None else f"{r['ratio']:.2f}"
+    ratio = _ratio(r["ratio"], r["ratio_exact"])
     x = ("-" if r.get("x_at_steps") is None else
          f"{r['x_reached']:.1f} / {r['baseline_x_reached']:.1f} at {fmt_steps(r['x_at_steps'])}")
     rows.append(f"| {c['arm']} | {c['baseline']} | {r['seed']} | {fmt_steps(r['steps_to_50'])} "
                 f"| {fmt_steps(r['baseline_steps_to_50'])} | {ratio} | {r['verdict']} | {x} |")
-  rows.append(f"| **{c['arm']}** | **{c['baseline']}** | all | | | | "
+  median = c["median_ratio"]
+  rows.append(f"| **{c['arm']}** | **{c['baseline']}** | all | **sooner on {c['seeds_sooner']} "
+              f"of {c['seeds']}** | | **median {_ratio(median, c['median_ratio_exact'])}** | "
               f"**{c['seeds_half']} of {c['seeds']} seeds** | |")
   return rows
+
+
+def _ratio(value: float | None, exact: bool) -> str:
+  """A ratio of steps to 50%, '<= x' where it is a bound above (`ratio_bound`), '-' where the
+  arm never reached 50% (or, as a median, on more than half the seeds)."""
+  return "-" if value is None else f"{value:.2f}" if exact else f"<= {value:.2f}"
 
 
 def _seed_rows(data: dict) -> list[str]:

@@ -18,6 +18,7 @@ import os
 import sys
 
 import matplotlib
+import numpy as np
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -59,6 +60,38 @@ def half_verdict(steps: int | None, base_steps: int | None, base_trained: int) -
   if within_half(steps, base_steps, base_trained):
     return "yes"
   return "not shown" if steps is not None and base_steps is None else "no"
+
+
+def ratio_bound(steps: int | None, base_steps: int | None,
+                base_trained: int) -> tuple[float | None, bool]:
+  """A run's env steps to a level over its baseline's, and whether that is the ratio itself
+  (True) or a bound above it (False): a baseline that never reached the level in its
+  `base_trained` env steps would take more, so `steps / base_trained` exceeds the ratio. None
+  (and False) where the run never reached the level."""
+  if steps is None:
+    return None, False
+  return (steps / base_steps, True) if base_steps is not None else (steps / base_trained, False)
+
+
+def sooner(steps: int | None, base_steps: int | None, base_trained: int) -> bool:
+  """Whether a run reached a level in fewer env steps than its baseline: against a baseline
+  that never reached it, when the run took at most the `base_trained` steps the baseline did
+  not reach it in."""
+  if steps is None:
+    return False
+  return steps < base_steps if base_steps is not None else steps <= base_trained
+
+
+def median_ratio(bounds: list[tuple[float | None, bool]]) -> tuple[float | None, bool]:
+  """The median of `ratio_bound`s over seeds, and whether it is the median itself (True) or a
+  bound above it (False). A seed whose run never reached the level counts as infinitely slow,
+  which is above its true ratio too, so the median of the bounds is above the median of the
+  ratios. None where more than half the seeds never reached it (or there are none)."""
+  if not bounds:
+    return None, False
+  m = float(np.median([np.inf if r is None else r for r, _ in bounds]))
+  exact = all(e for _, e in bounds)
+  return (m, exact) if np.isfinite(m) else (None, False)
 
 
 def half_the_steps(steps: int | None, base_steps: int | None, base_trained: int) -> str:

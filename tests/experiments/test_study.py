@@ -17,7 +17,7 @@ import jax
 import numpy as np
 import pytest
 
-from experiments import studies, study
+from experiments import studies, study, summarize
 from experiments.study import (COMPLETE, FAILED, INCOMPLETE, NO_TIME, SKIPPED, WAITING, Arm,
                                Budget, Comparison, Options, Study)
 from hrljax import train, transfer
@@ -538,8 +538,11 @@ def test_report_of_hand_written_runs(tmp_path):
   (c,) = data["comparisons"]
   assert [(r["seed"], r["steps_to_50"], r["baseline_steps_to_50"], r["half"])
           for r in c["per_seed"]] == [(0, 100_000, None, True), (1, 200_000, 300_000, False)]
-  assert c["per_seed"][0]["ratio"] is None and c["per_seed"][1]["ratio"] == pytest.approx(2 / 3)
-  assert c["seeds_half"] == 1
+  # seed 0 against a scratch that never reached 50% in 300k: a ratio of at most 1/3
+  assert [(r["ratio"], r["ratio_exact"], r["sooner"]) for r in c["per_seed"]] == [
+      (pytest.approx(1 / 3), False, True), (pytest.approx(2 / 3), True, True)]
+  assert (c["seeds_half"], c["seeds_sooner"]) == (1, 2)
+  assert (c["median_ratio"], c["median_ratio_exact"]) == (pytest.approx(0.5), False)
   text = open(tmp_path / "out" / "table.md").read()
   assert ("| moved | transfer | damaged-ball | hrl | complete | 300,000 of 300,000 | "
           "150k [100k, 200k], 2 of 2 | 200k [200k, 200k], 1 of 2 | 50% [25%, 75%] | "
@@ -548,8 +551,9 @@ def test_report_of_hand_written_runs(tmp_path):
          "[300k, 300k], 1 of 2 | never (0 of 2) |" in text
   assert "| late | train | - | - | not started | 0 | - | - | - | - |" in text
   assert "| moved | scratch | 1 | 200k | 300k | 0.67 | no | 4.5 / 9.0 at 300k |" in text
-  assert "| moved | scratch | 0 | 100k | never | - | yes | 13.5 / 4.5 at 300k |" in text
-  assert "| **moved** | **scratch** | all | | | | **1 of 2 seeds** | |" in text
+  assert "| moved | scratch | 0 | 100k | never | <= 0.33 | yes | 13.5 / 4.5 at 300k |" in text
+  assert ("| **moved** | **scratch** | all | **sooner on 2 of 2** | | **median <= 0.50** | "
+          "**1 of 2 seeds** | |") in text
   assert "| 1 | 200k / 100% | 300k / 50% | 200k / 25% | - |" in text
   assert "| moved | 9.0 [4.5, 13.5] | 10 [10, 10] | - | - | - |" in text  # HL fields unrecorded
   assert "| late | - | - | - | - | - |" in text
@@ -779,10 +783,41 @@ def test_a_baseline_that_never_reached_50_is_beaten_in_half_only_within_half_its
   c = study.compare(arm, base, Comparison("frozen", "scratch"))
   assert [r["half"] for r in c["per_seed"]] == [True, False, False] and c["seeds_half"] == 1
   rows = study._comparison_rows(c)
-  assert rows[0] == "| frozen | scratch | 0 | 3.28M | never | - | yes | - |"  # no x recorded
+  assert rows[0] == "| frozen | scratch | 0 | 3.28M | never | <= 0.27 | yes | - |"  # no x
   assert rows[1] == "| frozen | scratch | 1 | never | never | - | no | - |"
-  assert rows[2] == "| frozen | scratch | 2 | 10.65M | never | - | not shown | - |"
-  assert rows[3] == "| **frozen** | **scratch** | all | | | | **1 of 3 seeds** | |"
+  assert rows[2] == "| frozen | scratch | 2 | 10.65M | never | <= 0.88 | not shown | - |"
+  assert rows[3] == ("| **frozen** | **scratch** | all | **sooner on 2 of 3** | | "
+                     "**median <= 0.88** | **1 of 3 seeds** | |")
+
+
+def test_the_ball_to_ant_target_is_judged_against_a_scratch_that_never_reached_50():
+  """Issue 17's ball -> ant target (sooner on >= 3 of 5 seeds, median <= 0.7x) on the H100's
+  seeds 0-2 (results/ball-to-ant-gpu-h100-2026-12-23): the frozen soft HL at 40.96M, never and
+  49.15M against a scratch that never reached 50% in 80.04M."""
+  members = lambda steps: [{"seed": s, "steps_to_50": n} for s, n in enumerate(steps)]
+  arm = {"members": members([40_960_000, None, 49_152_000]), "env_steps": 60_047_360}
+  base = {"members": members([None, None, None]), "env_steps": 80_035_840}
+  c = study.compare(arm, base, Comparison("frozen-soft-k20-episode", "scratch"))
+  assert [r["ratio"] for r in c["per_seed"]] == [
+      pytest.approx(0.5118, abs=1e-4), None, pytest.approx(0.6141, abs=1e-4)]
+  assert (c["seeds_sooner"], c["seeds_half"]) == (2, 0)
+  assert (c["median_ratio"], c["median_ratio_exact"]) == (pytest.approx(0.6141, abs=1e-4), False)
+  # two seeds that never reach 50% of three: no median
+  arm["members"][2]["steps_to_50"] = None
+  assert study.compare(arm, base, Comparison("a", "b"))["median_ratio"] is None
+
+
+def test_ratio_bounds_and_their_median():
+  assert summarize.ratio_bound(100, 400, 800) == (0.25, True)
+  assert summarize.ratio_bound(100, None, 800) == (0.125, False)
+  assert summarize.ratio_bound(None, 400, 800) == (None, False)
+  assert [summarize.sooner(*a) for a in ((100, 400, 800), (400, 400, 800), (800, None, 800),
+                                         (900, None, 800), (None, None, 800))] == [
+      True, False, True, False, False]
+  assert summarize.median_ratio([(0.5, True), (0.25, True), (1.5, True)]) == (0.5, True)
+  assert summarize.median_ratio([(0.5, True), (None, False)]) == (None, False)  # inf in the middle
+  assert summarize.median_ratio([(0.5, True), (0.75, False), (None, False)]) == (0.75, False)
+  assert summarize.median_ratio([]) == (None, False)
 
 
 def test_x_reached_is_compared_where_both_have_trained():
