@@ -178,6 +178,14 @@ the LL on every direction first, as a ball HL's varied subgoals do in the transf
 the full arena: within the short arena's 3M env steps the HL never trains. Measured
 (results/ball-to-ant-warmup-gpu-h200-2026-12-23): the LL learned to follow them, and the HL
 still settled on east within about 50 updates of starting; never 50% in 60M."""
+HL_FLOOR = ("--hl.entropy-floor", "1.0")
+"""The HL's entropy held near 1 nat (of 2.08 for 8 subgoals) by a squared-shortfall cost: the
+ant from scratch's HL fell from 1.8 to 0.3 nats within 50 updates under an entropy cost of 0.01
+or 0.05, and settled on east (results/ball-to-ant-warmup-gpu-h200-2026-12-23)."""
+HL_HORIZON = ("--hl.discount", "0.99")
+"""The HL's discount per 0.5 s block 0.99 instead of 0.97 (a horizon of 50 s, the whole episode,
+instead of 16.5 s): the ant walks about 5 m in 16.5 s, so the HL's east pays until the first
+wall within that horizon, and turning to the gap pays only beyond it."""
 EPISODE_LL = ("--ll-discount-mode", "constant", "--ll-boundary-discount", "0",
               "--guide-form", "average")
 """The default LL under the soft source's HL: its discount runs over the whole episode, so that
@@ -218,7 +226,9 @@ def transfer_ant_ll() -> Study:
              _train("scripted-k20-episode", "ant", ANT_DESTINATION, *SCRIPTED, *LONG_BLOCKS,
                     *SOFT_K20_ANT),
              _train("scratch-fall", "ant", ANT_DESTINATION, *SOFT_K20_ANT),
-             _train("scratch-fall-warmup", "ant", ANT_DESTINATION, *SOFT_K20_ANT, *ANT_WARMUP))
+             _train("scratch-fall-warmup", "ant", ANT_DESTINATION, *SOFT_K20_ANT, *ANT_WARMUP),
+             _train("scratch-fall-floor", "ant", ANT_DESTINATION, *SOFT_K20_ANT, *HL_FLOOR),
+             _train("scratch-fall-horizon", "ant", ANT_DESTINATION, *SOFT_K20_ANT, *HL_HORIZON))
   return Study("transfer-ant-ll",
                "Ball -> ant with a frozen HL: the scripted HL that steers to the gaps (can the "
                "ant LL follow an HL that navigates, and does it beat scratch?); the default "
@@ -236,7 +246,8 @@ def transfer_ant_ll() -> Study:
                "the same LL. And the ant from scratch with the default settings but for that "
                "cost of falling: does the transferred arm owe its lead to the fall reward? And "
                "that ant with its HL held back for the first 20M env steps, so that its LL "
-               "learns every direction before the HL settles on one.",
+               "learns every direction before the HL settles on one; or with its HL's entropy "
+               "held near 1 nat; or with its HL's horizon the whole episode.",
                (*arms, *soft, *episode),
                (*(Comparison(a.name, "scratch") for a in (*arms[3:], *soft[1:], *episode)),
                 Comparison("frozen-soft-k20-fall", "scratch-soft-k20-fall"),
@@ -246,7 +257,9 @@ def transfer_ant_ll() -> Study:
                 Comparison("frozen-soft-k20-episode", "frozen-soft-k20-fall"),
                 Comparison("finetuned-soft-k20-episode", "frozen-soft-k20-episode"),
                 Comparison("frozen-soft-k20-episode", "scratch-fall"),
-                Comparison("frozen-soft-k20-episode", "scratch-fall-warmup")), EVAL_25)
+                Comparison("frozen-soft-k20-episode", "scratch-fall-warmup"),
+                Comparison("frozen-soft-k20-episode", "scratch-fall-floor"),
+                Comparison("frozen-soft-k20-episode", "scratch-fall-horizon")), EVAL_25)
 
 
 SOFT_SOURCE = {"short": 1_000_000, "full": 24_000_000}

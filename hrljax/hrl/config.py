@@ -84,6 +84,13 @@ class PPOConfig:
     entropy_cost_final: None keeps `entropy_cost` throughout; a value makes the weight fall
       (or rise) linearly from `entropy_cost` at the level's first trained update to this at
       the run's last (`hrljax.hrl.ppo.entropy_cost`): explore early, commit late.
+    entropy_floor: None: no floor; nats: a minibatch whose mean policy entropy is below it adds
+      `entropy_floor_cost` x the shortfall squared to the loss (`hrljax.hrl.losses.ppo_loss`),
+      so a policy that settles faster than its entropy bonus can hold it (the ant's HL from
+      scratch: 1.8 to 0.3 nats in 50 updates) is pushed back up, the harder the further below
+      the floor, and left alone above it.
+    entropy_floor_cost: the weight of that squared shortfall (10: a toy policy whose every
+      advantage favours one action holds 0.94 nats under a floor of 1, `tests/hrl/test_ppo.py`).
     value_cost: weight of the value loss.
     num_minibatches: minibatches per epoch over the rollout's samples.
     update_epochs: passes over the rollout per update.
@@ -98,6 +105,8 @@ class PPOConfig:
   clip_eps: float = 0.2
   entropy_cost: float = 1e-3
   entropy_cost_final: float | None = None
+  entropy_floor: float | None = None
+  entropy_floor_cost: float = 10.0
   value_cost: float = 0.5
   num_minibatches: int = 8
   update_epochs: int = 4
@@ -112,8 +121,10 @@ class PPOConfig:
       check_range(prefix + name, getattr(self, name), 0.0, low_open=True)
     check_range(prefix + "discount", self.discount, 0.0, 1.0, low_open=True)
     check_range(prefix + "gae_lambda", self.gae_lambda, 0.0, 1.0)
-    for name in ("entropy_cost", "value_cost"):
+    for name in ("entropy_cost", "value_cost", "entropy_floor_cost"):
       check_range(prefix + name, getattr(self, name), 0.0)
+    if self.entropy_floor is not None:
+      check_range(prefix + "entropy_floor", self.entropy_floor, 0.0)
     if self.entropy_cost_final is not None:
       check_range(prefix + "entropy_cost_final", self.entropy_cost_final, 0.0)
     for name in ("num_minibatches", "update_epochs"):

@@ -74,7 +74,8 @@ def _masked_mean(x: jax.Array, w: jax.Array) -> jax.Array:
 
 def ppo_loss(logp: jax.Array, logp_old: jax.Array, adv: jax.Array, value: jax.Array,
              target: jax.Array, entropy: jax.Array, weight: jax.Array, clip_eps: float,
-             value_cost: float, entropy_cost: float, normalize_advantage: bool) -> PPOTerms:
+             value_cost: float, entropy_cost: float, normalize_advantage: bool,
+             entropy_floor: float | None = None, entropy_floor_cost: float = 0.0) -> PPOTerms:
   """The clipped-surrogate PPO loss of one minibatch of N samples.
 
   Args:
@@ -89,6 +90,9 @@ def ppo_loss(logp: jax.Array, logp_old: jax.Array, adv: jax.Array, value: jax.Ar
     value_cost: weight of the value loss.
     entropy_cost: weight of the entropy bonus.
     normalize_advantage: standardise `adv` over the real samples first.
+    entropy_floor: None, or nats: the square of the mean entropy's shortfall below it, times
+      `entropy_floor_cost`, is added to the loss (nothing above it).
+    entropy_floor_cost: the weight of that squared shortfall.
 
   Returns:
     The loss and its terms.
@@ -103,8 +107,11 @@ def ppo_loss(logp: jax.Array, logp_old: jax.Array, adv: jax.Array, value: jax.Ar
   policy = -_masked_mean(surrogate, weight)
   value_loss = 0.5 * _masked_mean((value - target) ** 2, weight)
   ent = _masked_mean(entropy, weight)
+  total = policy + value_cost * value_loss - entropy_cost * ent
+  if entropy_floor is not None:
+    total = total + entropy_floor_cost * jnp.maximum(entropy_floor - ent, 0.0) ** 2
   return PPOTerms(
-      total=policy + value_cost * value_loss - entropy_cost * ent,
+      total=total,
       policy=policy, value=value_loss, entropy=ent,
       approx_kl=_masked_mean((ratio - 1.0) - log_ratio, weight),
       clip_fraction=_masked_mean((jnp.abs(ratio - 1.0) > clip_eps).astype(jnp.float32), weight))

@@ -75,7 +75,8 @@ def _loss(nets: Nets, normalizer: Any, mb: Samples, key: jax.Array, evaluate: Ev
           cfg: PPOConfig, entropy_weight: jax.Array) -> tuple[jax.Array, losses.PPOTerms]:
   logp, entropy, value = evaluate(nets, normalizer, mb.inp, mb.action, key)
   terms = losses.ppo_loss(logp, mb.logp, mb.adv, value, mb.target, entropy, mb.weight,
-                          cfg.clip_eps, cfg.value_cost, entropy_weight, cfg.normalize_advantage)
+                          cfg.clip_eps, cfg.value_cost, entropy_weight, cfg.normalize_advantage,
+                          cfg.entropy_floor, cfg.entropy_floor_cost)
   return terms.total, terms
 
 

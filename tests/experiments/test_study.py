@@ -192,6 +192,13 @@ def test_every_study_resolves_through_the_real_parsers(tmp_path, monkeypatch, ar
   assert configio.differences(configs["transfer-ant-ll"]["scratch-fall-warmup"],
                               configs["transfer-ant-ll"]["scratch-fall"]) == ["hl_warmup_steps"]
   assert configs["transfer-ant-ll"]["scratch-fall-warmup"].hl_warmup_steps == 20_000_000
+  # or with its HL's entropy held near 1 nat, or its HL's horizon the whole episode
+  assert configio.differences(configs["transfer-ant-ll"]["scratch-fall-floor"],
+                              configs["transfer-ant-ll"]["scratch-fall"]) == ["hl.entropy_floor"]
+  assert configs["transfer-ant-ll"]["scratch-fall-floor"].hl.entropy_floor == 1.0
+  assert configio.differences(configs["transfer-ant-ll"]["scratch-fall-horizon"],
+                              configs["transfer-ant-ll"]["scratch-fall"]) == ["hl.discount"]
+  assert configs["transfer-ant-ll"]["scratch-fall-horizon"].hl.discount == 0.99
   # the damaged ants' source made from the ball: the finetuned ball -> ant arm, its HL then
   # moved on as fig4-damaged-ant's ant source's is, against the same scratch arms
   via = configs["fig4-damaged-ant-via-ball"]

@@ -92,6 +92,20 @@ def test_ppo_loss_hand_values(jit):
   np.testing.assert_allclose(terms.total, -2.6 / 3 + 0.5 * 4.25 / 6 - 0.01 * 2.0, rtol=1e-6)
 
 
+def test_entropy_floor_adds_the_squared_shortfall_only():
+  """The real samples' mean entropy is 2.0: a floor of 2.5 at weight 0.3 adds 0.3 x 0.5^2 to the
+  loss, and the gradient on each real sample's entropy grows from the bonus's -0.01 / 3 to
+  -(0.01 + 0.3 x 2 x 0.5) / 3; a floor of 1.5 adds nothing."""
+  base = losses.ppo_loss(**_ppo_args())
+  below = losses.ppo_loss(**_ppo_args(entropy_floor=2.5, entropy_floor_cost=0.3))
+  above = losses.ppo_loss(**_ppo_args(entropy_floor=1.5, entropy_floor_cost=0.3))
+  np.testing.assert_allclose(below.total, base.total + 0.075, rtol=1e-6)
+  np.testing.assert_allclose(above.total, base.total, rtol=1e-7)
+  grad = jax.grad(lambda e: losses.ppo_loss(**_ppo_args(
+      entropy=e, entropy_floor=2.5, entropy_floor_cost=0.3)).total)(_ppo_args()["entropy"])
+  np.testing.assert_allclose(grad, [-(0.01 + 0.3 * 2 * 0.5) / 3] * 3 + [0.0], rtol=1e-5)
+
+
 def test_ppo_loss_normalises_advantages_over_real_samples_only():
   # Real advantages [1, 2, 3]: mean 2, std sqrt(2/3), so normalised [-1.2247, 0, 1.2247]; the
   # padding's 100 must not enter the statistics. Ratio 1.5 on the third sample clips to 1.2.

@@ -1,5 +1,7 @@
-"""The PPO update of one level on a toy categorical policy: the entropy bonus's schedule and
-its weight reaching the gradient."""
+"""The PPO update of one level on a toy categorical policy: the entropy bonus's schedule, its
+weight reaching the gradient, and the entropy floor holding a policy that would settle."""
+
+import dataclasses
 
 import jax
 import jax.numpy as jnp
@@ -63,3 +65,45 @@ def test_entropy_weight_reaches_the_update():
     np.testing.assert_array_equal(a, b)
   spread = lambda s: float(jnp.std(s.params.nets.policy["logits"]))
   assert spread(more) < spread(default) - 1e-4
+
+
+def _settle(cfg: PPOConfig, updates: int = 40, n: int = 64) -> float:
+  """The toy policy's entropy (nats) after `updates` PPO updates, each on `n` actions drawn from
+  the policy as it then is, whose advantages always favour action 0 (+1 for it, -1 for the
+  others): what the ant's HL meets in east."""
+  level, _, evaluate = _toy()
+  optimizer = ppo.make_optimizer(cfg)
+  level = level.replace(opt_state=optimizer.init(level.params.nets))
+
+  @jax.jit
+  def step(lv, key):
+    key_act, key_update = jax.random.split(key)
+    logp = jax.nn.log_softmax(lv.params.nets.policy["logits"])
+    action = jax.random.categorical(key_act, logp, shape=(n,))
+    samples = ppo.Samples(inp=jnp.zeros((n,)), action=action, logp=logp[action],
+                          adv=jnp.where(action == 0, 1.0, -1.0), target=jnp.zeros(n),
+                          weight=jnp.ones(n))
+    return ppo.update(lv, samples, key_update, evaluate, optimizer, cfg)[0]
+
+  for key in jax.random.split(jax.random.PRNGKey(0), updates):
+    level = step(level, key)
+  logp = jax.nn.log_softmax(level.params.nets.policy["logits"])
+  return float(-jnp.sum(jnp.exp(logp) * logp))
+
+
+def test_the_entropy_floor_holds_a_policy_that_would_settle():
+  """Without a floor the toy policy falls from 1.34 nats to near 0 in 40 updates; under a floor
+  of 1.0 (the default weight, 10) it stays near 1.0, and a higher floor holds it higher."""
+  cfg = PPOConfig(learning_rate=0.05, entropy_cost=0.01, num_minibatches=2, update_epochs=2)
+  free = _settle(cfg)
+  held = _settle(dataclasses.replace(cfg, entropy_floor=1.0))
+  assert free < 0.1
+  assert 0.85 < held < 1.0
+  assert 1.2 < _settle(dataclasses.replace(cfg, entropy_floor=1.5)) < 1.5
+
+
+def test_a_negative_entropy_floor_is_refused():
+  with pytest.raises(ValueError, match="hl.entropy_floor"):
+    TrainConfig(hl=PPOConfig(entropy_floor=-0.5)).validate()
+  with pytest.raises(ValueError, match="ll.entropy_floor_cost"):
+    TrainConfig(ll=PPOConfig(entropy_floor_cost=-1.0)).validate()
