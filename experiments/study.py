@@ -846,9 +846,15 @@ def _seed_rows(data: dict) -> list[str]:
   return rows
 
 
+def device_names(arms: Iterable[dict]) -> list[str]:
+  """The devices the arms' runs trained on, each once: an arm merged from several roots names
+  its devices joined by ', ' (`merge_reports`)."""
+  return sorted({d for r in arms if r.get("device") for d in r["device"].split(", ")})
+
+
 def markdown(data: dict) -> str:
   """The report as markdown: the arms, the comparisons and the per-seed table."""
-  devices = sorted({r["device"] for r in data["arms"].values() if r.get("device")})
+  devices = device_names(data["arms"].values())
   lines = [f"# {data['study']} ({data['arena']} arena, seeds "
            f"{' '.join(map(str, data['seeds']))}; {', '.join(devices) or 'no runs yet'})", "",
            data["description"], "",

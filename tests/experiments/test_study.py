@@ -618,6 +618,14 @@ def test_runs_of_other_seeds_under_other_roots_report_as_one_population(tmp_path
   assert "--pack-policies adds to a pack: give --pack OUT_DIR too" in capsys.readouterr().err
 
 
+def test_the_header_names_each_device_once():
+  """A merged arm's devices come joined (H100 seeds 0-2 and H200 seeds 3-4 of one scratch arm);
+  the header names each card once."""
+  arms = [{"device": "NVIDIA H100 80GB HBM3"}, {"device": "NVIDIA H100 80GB HBM3, NVIDIA H200"},
+          {"device": "NVIDIA H200"}, {"status": "not started"}, {"device": None}]
+  assert study.device_names(arms) == ["NVIDIA H100 80GB HBM3", "NVIDIA H200"]
+
+
 def test_archives_over_the_limit_come_in_parts_that_unpack(tmp_path):
   run = tmp_path / "root" / "s" / "a"
   os.makedirs(run / "checkpoints" / "3")
