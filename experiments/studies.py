@@ -63,20 +63,27 @@ def fig4_damaged_ball() -> Study:
                "from scratch.", arms, comparisons, EVAL_10)
 
 
-def fig4_damaged_ant() -> Study:
-  """Ant -> ant with 3, 2 or 1 working legs: frozen and finetuned HL against scratch."""
-  arms, comparisons = [_train("source", "ant", ANT)], []
+def _damaged_ants(source: str) -> tuple[list[Arm], list[Comparison]]:
+  """For each ant with legs welded (3, 2, 1 left): that body from scratch, and the HL of the ant
+  arm `source` moved to it, frozen and finetuned, over a fresh LL; each against the scratch."""
+  arms, comparisons = [], []
   for legs in ("3legs", "2legs", "1leg"):
     body = f"ant-{legs}"
     scratch = _train(f"{body}-scratch", body, ANT_DESTINATION)
-    moved = [_hrl_transfer("source", "ant", body, hl, "fresh", ANT_DESTINATION, f"{body}-")
+    moved = [_hrl_transfer(source, "ant", body, hl, "fresh", ANT_DESTINATION, f"{body}-")
              for hl in ("frozen", "finetune")]
     arms += [scratch, *moved]
     comparisons += [Comparison(m.name, scratch.name) for m in moved]
+  return arms, comparisons
+
+
+def fig4_damaged_ant() -> Study:
+  """Ant -> ant with 3, 2 or 1 working legs: frozen and finetuned HL against scratch."""
+  arms, comparisons = _damaged_ants("source")
   return Study("fig4-damaged-ant",
                "Figure 4 (middle): the ant's HL moved to ants with legs welded (3, 2, 1 left), "
                "frozen or finetuned, each with a fresh LL, against each body from scratch.",
-               tuple(arms), tuple(comparisons), EVAL_25)
+               (_train("source", "ant", ANT), *arms), tuple(comparisons), EVAL_25)
 
 
 def fig4_ball_to_ant() -> Study:
@@ -277,17 +284,10 @@ def fig4_damaged_ant_via_ball() -> Study:
   is the soft ball source's HL finetuned over a fresh ant LL (`transfer-ant-ll`'s
   `finetuned-soft-k20-episode`, to 100M); its HL then moves to each welded ant, frozen or
   finetuned, over a fresh LL, against that body from scratch (`fig4-damaged-ant`'s arms)."""
+  arms, comparisons = _damaged_ants("source")
   arms = [_train("ball-source", "ball", SOFT_SOURCE, *SOFT_K20),
           _transfer("source", "ball-source", "ball", "ant", ANT_VIA_BALL, *FINETUNE_FRESH,
-                    *EPISODE_LL, *SOFT_K20_ANT)]
-  comparisons = []
-  for legs in ("3legs", "2legs", "1leg"):
-    body = f"ant-{legs}"
-    scratch = _train(f"{body}-scratch", body, ANT_DESTINATION)
-    moved = [_hrl_transfer("source", "ant", body, hl, "fresh", ANT_DESTINATION, f"{body}-")
-             for hl in ("frozen", "finetune")]
-    arms += [scratch, *moved]
-    comparisons += [Comparison(m.name, scratch.name) for m in moved]
+                    *EPISODE_LL, *SOFT_K20_ANT), *arms]
   return Study("fig4-damaged-ant-via-ball",
                "Figure 4 (middle) with an ant source that learns: the soft ball source's HL "
                "finetuned over a fresh ant LL is the ant source; its HL moved to ants with "
