@@ -86,7 +86,7 @@ def median_ratio(bounds: list[tuple[float | None, bool]]) -> tuple[float | None,
   """The median of `ratio_bound`s over seeds, and whether it is the median itself (True) or a
   bound above it (False). A seed whose run never reached the level counts as infinitely slow,
   which is above its true ratio too, so the median of the bounds is above the median of the
-  ratios. None where more than half the seeds never reached it (or there are none)."""
+  ratios. None where the median falls on seeds that never reached it (or there are none)."""
   if not bounds:
     return None, False
   m = float(np.median([np.inf if r is None else r for r, _ in bounds]))
