@@ -298,9 +298,10 @@ def fig4_damaged_ant_via_ball() -> Study:
 HL_SOURCES = (("source", ()), ("source-progress", PROGRESS), ("source-explore", EXPLORE),
               ("source-block-explore", (*PROGRESS, *BLOCK, *EXPLORE)),
               ("source-block-k20-explore", (*PROGRESS, *BLOCK, *EXPLORE, *LONG_BLOCKS)),
-              ("source-soft-k20-explore", SOFT_K20))
+              ("source-soft-k20-explore", SOFT_K20), ("source-floor", HL_FLOOR))
 """The ball sources of `hl-navigation`: today's default, then one change, three, four, or five
-(the last: the LL's discount across a subgoal boundary halved instead of cut)."""
+(the fifth: the LL's discount across a subgoal boundary halved instead of cut); and today's
+default with its HL's entropy held near 1 nat (`HL_FLOOR`)."""
 
 
 def hl_navigation() -> Study:
@@ -322,7 +323,8 @@ def hl_navigation() -> Study:
                "that steers to the gaps over a fresh damaged-ball LL (the best a frozen HL "
                "could do); the soft source's settings from scratch on the damaged ball (does "
                "its transfer owe its speed to the HL or to the LL's settings?); and that "
-               "source's HL finetuned instead of frozen over a fresh damaged-ball LL.",
+               "source's HL finetuned instead of frozen over a fresh damaged-ball LL; and "
+               "today's default with its HL's entropy held near 1 nat.",
                (*sources, scratch, soft_scratch, scripted, *moved, soft_finetune),
                (*(Comparison(a.name, "source") for a in sources[1:]),
                 Comparison("scripted", "scratch"),

@@ -143,6 +143,8 @@ def test_every_study_resolves_through_the_real_parsers(tmp_path, monkeypatch, ar
   assert form["source-block-explore"] == ("progress", "block", 0.05, 0.001)
   assert form["source-block-k20-explore"] == form["source-block-explore"]
   assert form["source-soft-k20-explore"] == form["source-block-explore"]
+  assert configio.differences(nav["source-floor"], nav["source"]) == ["hl.entropy_floor"]
+  assert nav["frozen-source-floor"].hl.entropy_floor == 1.0  # the transfer keeps its source's
   assert (nav["source-soft-k20-explore"].ll_boundary_discount,
           nav["frozen-source-soft-k20-explore"].ll_boundary_discount,
           nav["source-block-k20-explore"].ll_boundary_discount) == (0.5, 0.5, 0.0)
