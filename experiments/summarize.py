@@ -44,6 +44,12 @@ def at_least_everywhere(points, base, column: int = 1) -> bool:
   return all(p[column] >= b[p[0]] for p in points if p[0] in b)
 
 
+def _baseline_steps(base_steps: int | None, base_trained: int) -> tuple[int, bool]:
+  """The env steps a baseline took to reach a level, and whether it did (True); one that never
+  reached it in its `base_trained` env steps would take more than those."""
+  return (base_steps, True) if base_steps is not None else (base_trained, False)
+
+
 def within_half(steps: int | None, base_steps: int | None, base_trained: int) -> bool:
   """Whether a run reached a level in at most half the baseline's env steps. A baseline that
   never reached it in its `base_trained` env steps would reach it later, if at all, so the run
@@ -51,7 +57,7 @@ def within_half(steps: int | None, base_steps: int | None, base_trained: int) ->
   """
   if steps is None:
     return False
-  return 2 * steps <= (base_trained if base_steps is None else base_steps)
+  return 2 * steps <= _baseline_steps(base_steps, base_trained)[0]
 
 
 def half_verdict(steps: int | None, base_steps: int | None, base_trained: int) -> str:
@@ -70,7 +76,8 @@ def ratio_bound(steps: int | None, base_steps: int | None,
   (and False) where the run never reached the level."""
   if steps is None:
     return None, False
-  return (steps / base_steps, True) if base_steps is not None else (steps / base_trained, False)
+  base, reached = _baseline_steps(base_steps, base_trained)
+  return steps / base, reached
 
 
 def sooner(steps: int | None, base_steps: int | None, base_trained: int) -> bool:
@@ -79,7 +86,8 @@ def sooner(steps: int | None, base_steps: int | None, base_trained: int) -> bool
   not reach it in."""
   if steps is None:
     return False
-  return steps < base_steps if base_steps is not None else steps <= base_trained
+  base, reached = _baseline_steps(base_steps, base_trained)
+  return steps < base if reached else steps <= base
 
 
 def median_ratio(bounds: list[tuple[float | None, bool]]) -> tuple[float | None, bool]:
