@@ -284,15 +284,15 @@ def fig4_damaged_ant_via_ball() -> Study:
   is the soft ball source's HL finetuned over a fresh ant LL (`transfer-ant-ll`'s
   `finetuned-soft-k20-episode`, to 100M); its HL then moves to each welded ant, frozen or
   finetuned, over a fresh LL, against that body from scratch (`fig4-damaged-ant`'s arms)."""
-  arms, comparisons = _damaged_ants("source")
-  arms = [_train("ball-source", "ball", SOFT_SOURCE, *SOFT_K20),
+  damaged, comparisons = _damaged_ants("source")
+  arms = (_train("ball-source", "ball", SOFT_SOURCE, *SOFT_K20),
           _transfer("source", "ball-source", "ball", "ant", ANT_VIA_BALL, *FINETUNE_FRESH,
-                    *EPISODE_LL, *SOFT_K20_ANT), *arms]
+                    *EPISODE_LL, *SOFT_K20_ANT), *damaged)
   return Study("fig4-damaged-ant-via-ball",
                "Figure 4 (middle) with an ant source that learns: the soft ball source's HL "
                "finetuned over a fresh ant LL is the ant source; its HL moved to ants with "
                "legs welded (3, 2, 1 left), frozen or finetuned, each with a fresh LL, against "
-               "each body from scratch.", tuple(arms), tuple(comparisons), EVAL_25)
+               "each body from scratch.", arms, tuple(comparisons), EVAL_25)
 
 
 HL_SOURCES = (("source", ()), ("source-progress", PROGRESS), ("source-explore", EXPLORE),

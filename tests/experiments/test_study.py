@@ -40,8 +40,8 @@ def _value(argv, flag: str) -> str:
 
 
 def _resolve(study_: Study, opts: Options) -> dict[str, TrainConfig]:
-  """Every arm's config through the real parsers, in dependency order; each source's config is
-  written to its run directory for the transfers that read it."""
+  """Every arm's config through the real parsers, in dependency order; each config is written
+  to its run directory for the transfers that read it."""
   configs = {}
   for task in study.plan(study_, opts):
     argv = list(task.argv)
@@ -50,8 +50,6 @@ def _resolve(study_: Study, opts: Options) -> dict[str, TrainConfig]:
       cfg = args.config
       cfg.validate()
       assert args.run == task.run_dir and cfg.env.arena == ARENAS[opts.arena]
-      os.makedirs(task.run_dir)
-      configio.save(cfg, os.path.join(task.run_dir, "config.json"))
     else:
       src_dir, src, cfg, hl, ll, run_dir, _, member = transfer.plan(argv)
       assert src_dir == os.path.join(opts.root, study_.name, task.source)
@@ -61,9 +59,8 @@ def _resolve(study_: Study, opts: Options) -> dict[str, TrainConfig]:
       assert cfg.freeze_hl == (src.hierarchical and hl == "frozen")
       assert ll == (_value(argv, "--ll") if "--ll" in argv else
                     "fresh" if src.hierarchical else "finetune")
-      if task.arm in study_.sources:  # a transfer that others transfer from
-        os.makedirs(task.run_dir)
-        configio.save(cfg, os.path.join(task.run_dir, "config.json"))
+    os.makedirs(task.run_dir)  # for the transfers from it, a transfer's included
+    configio.save(cfg, os.path.join(task.run_dir, "config.json"))
     assert cfg.member_seeds == SEEDS and cfg.seed == 0
     assert cfg.total_steps == study_.arm(task.arm).steps[opts.arena]
     flags = (*study_.arena_flags.get(opts.arena, ()), *study_.arm(task.arm).flags)
