@@ -81,6 +81,8 @@ class Substeps:
     return mjx.make_data(self.model, device=self._device)
 
   def __call__(self, d: mjx.Data) -> mjx.Data:
-    """Steps one env's `d` `n` times with its controls held."""
-    d = jax.lax.fori_loop(0, self.n - 1, lambda _, d: mjx.step(self.quiet, d), d)
+    """Steps one env's `d` `n` times with its controls held (n = 1: no loop is traced, so that
+    XLA compiles one `mjx.step`, not two)."""
+    if self.n > 1:
+      d = jax.lax.fori_loop(0, self.n - 1, lambda _, d: mjx.step(self.quiet, d), d)
     return mjx.step(self.model, d)

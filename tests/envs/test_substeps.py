@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from mujoco import mjx
 
+from hrljax.envs import make_config, make_env
 from hrljax.envs.substeps import Substeps, without_sensors
 
 from .rollouts import compile_jit, to_numpy
@@ -51,3 +52,16 @@ def test_corridor_physics_equals_plain_steps(bodies):
   leaves_plain = jax.tree.leaves(plain)
   for (path, a), b in zip(leaves_fast, leaves_plain):
     np.testing.assert_array_equal(a, b, err_msg=jax.tree_util.keystr(path))
+
+
+def test_one_substep_is_one_step_without_a_loop():
+  """n = 1 traces exactly `mjx.step` of the sensing model, without the substep loop (of zero
+  trips) that n = 3 adds around its first two steps: the tiny configs of `tests/run` take one
+  physics step per env step, and XLA compiles one `mjx.step`, not two."""
+  env = make_env("ball", config=make_config("short", timestep=0.05))
+  substeps = Substeps(env.mj_model, 1)
+  d = substeps.make_data()
+  ours = jax.make_jaxpr(substeps)(d)
+  assert str(ours) == str(jax.make_jaxpr(lambda d: mjx.step(substeps.model, d))(d))
+  loops = lambda jaxpr: sum(e.primitive.name in ("scan", "while") for e in jaxpr.eqns)
+  assert loops(jax.make_jaxpr(Substeps(env.mj_model, 3))(d).jaxpr) == loops(ours.jaxpr) + 1

@@ -9,20 +9,27 @@ from hrljax.hrl.config import PPOConfig, TrainConfig
 from hrljax.run import loop
 
 
+TINY_TIMESTEP = 0.05
+"""One physics step per env step (`EnvConfig.timestep` = `control_dt`): the tiny runs test the
+run machinery, not the physics (`tests/envs` does), and without the substep loop XLA compiles
+about a third less (a tiny CPU run's compile 51 s instead of 75 s)."""
+
+
 def tiny_config(**overrides) -> TrainConfig:
-  """Ball on the short arena, 8 envs, k=5, 2 blocks a rollout (80 env steps an update)."""
-  cfg = TrainConfig(body="ball", env=make_config("short", time_limit=40), num_envs=8, k=5,
-                    blocks_per_rollout=2, total_steps=160, eval_every=1, eval_envs=2,
-                    checkpoint_every=1,
+  """Ball on the short arena, one physics step per env step, 8 envs, k=5, 2 blocks a rollout
+  (80 env steps an update)."""
+  cfg = TrainConfig(body="ball", env=make_config("short", time_limit=40, timestep=TINY_TIMESTEP),
+                    num_envs=8, k=5, blocks_per_rollout=2, total_steps=160, eval_every=1,
+                    eval_envs=2, checkpoint_every=1,
                     hl=PPOConfig(discount=0.97, entropy_cost=1e-2, num_minibatches=2,
                                  update_epochs=2),
                     ll=PPOConfig(num_minibatches=2, update_epochs=2))
   return dataclasses.replace(cfg, **overrides)
 
 
-TINY_FLAGS = {"arena": "short", "env.time-limit": "40", "num-envs": "8", "k": "5",
-              "blocks-per-rollout": "2", "hl-warmup-steps": "0", "total-steps": "160",
-              "eval-every": "1", "eval-envs": "2", "checkpoint-every": "1",
+TINY_FLAGS = {"arena": "short", "env.time-limit": "40", "env.timestep": str(TINY_TIMESTEP),
+              "num-envs": "8", "k": "5", "blocks-per-rollout": "2", "hl-warmup-steps": "0",
+              "total-steps": "160", "eval-every": "1", "eval-envs": "2", "checkpoint-every": "1",
               "hl.num-minibatches": "2", "hl.update-epochs": "2", "ll.num-minibatches": "2",
               "ll.update-epochs": "2"}
 """`tiny_config` as `hrljax.train` flags (over the CPU machine defaults), by name."""

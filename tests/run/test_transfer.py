@@ -160,7 +160,7 @@ def test_flat_run_is_not_an_hrl_source(tmp_path, capsys):
 
 def test_incompatible_arenas_are_named(source_run, capsys):
   err = _error(["--src", "ball", "--dst", "ant", "--ckpt", source_run,
-                "--env.arena.width", "4.0", "--env.control-dt", "0.04"], capsys)
+                "--env.arena.width", "4.0", "--env.control-dt", "0.1"], capsys)
   assert "env.arena.width" in err and "env.control_dt" in err
 
 
