@@ -25,14 +25,13 @@ from hrljax.envs import ARENAS
 from hrljax.hrl.config import TrainConfig
 from hrljax.run import checkpoint, configio, metrics, rundir
 from hrljax.run.errors import UserError, cli
-from tests.run.conftest import TINY_TIMESTEP, tiny_config
+from tests.run.conftest import TINY_FLAGS as RUN_TINY_FLAGS, tiny_config
 
 SEEDS = (0, 1, 2, 3, 4)
-TINY_FLAGS = ("--env.time-limit", "40", "--env.timestep", str(TINY_TIMESTEP), "--num-envs", "8", "--k", "5", "--blocks-per-rollout",
-              "2", "--hl-warmup-steps", "0", "--eval-every", "1", "--eval-envs", "2",
-              "--checkpoint-every", "1", "--hl.num-minibatches", "2", "--hl.update-epochs", "2",
-              "--ll.num-minibatches", "2", "--ll.update-epochs", "2")
-"""`tests.run.conftest.tiny_config` as flags over the CPU machine defaults."""
+TINY_FLAGS = tuple(a for name, value in RUN_TINY_FLAGS.items()
+                   if name not in ("arena", "total-steps") for a in (f"--{name}", value))
+"""`tests.run.conftest.tiny_config` as flags over the CPU machine defaults, but for the arena and
+the budget, which a study sets per arm."""
 
 
 def _value(argv, flag: str) -> str:
