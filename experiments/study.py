@@ -616,12 +616,14 @@ def arm_report(task: Task) -> dict:
   cfg = load_config(task.run_dir)
   records = metrics.read(task.run_dir)
   rows = metrics.member_summaries(records, cfg.member_seeds)
+  trained = max((r["env_steps"] for r in records), default=0)
   for row in rows:
     row["success_curve"] = _curve(records, row["member"], "success")
     row["x_curve"] = _curve(records, row["member"], "x_reached")
+    row["env_steps"] = trained
   summary = read_summary(task.run_dir) or {}
   out.update({"body": cfg.body, "agent": cfg.agent, "seeds": list(cfg.member_seeds),
-              "env_steps": max((r["env_steps"] for r in records), default=0),
+              "env_steps": trained,
               "device": summary.get("device"), "members": rows, **_population(rows)})
   if summary.get("seconds"):
     out["call_seconds"] = {"wall": summary["wall_seconds"], **summary["seconds"]}
@@ -690,15 +692,16 @@ def compare(arm: dict, base: dict, c: Comparison) -> dict:
   """Per seed both arms have: steps to 50% of each, their ratio (or, against a baseline that
   never reached 50%, a bound above it: `experiments.summarize.ratio_bound`), whether the arm's
   are fewer (`sooner`) and at most half the baseline's (`within_half`: against a baseline that
-  never reached 50%, at most half the env steps it trained), and their x reached at equal env
+  never reached 50%, at most half the env steps that seed's baseline trained: a merged baseline's
+  runs may have trained for different budgets), and their x reached at equal env
   steps (`x_at_equal_steps`), which still tells them apart where neither reached 50%. Over the
   seeds: how many were sooner and within half, and the median ratio (`median_ratio`)."""
   mine = {m["seed"]: m for m in arm.get("members", [])}
   theirs = {m["seed"]: m for m in base.get("members", [])}
-  trained = base.get("env_steps", 0)
   rows = []
   for seed in [s for s in mine if s in theirs]:
     a, b = mine[seed]["steps_to_50"], theirs[seed]["steps_to_50"]
+    trained = theirs[seed].get("env_steps", base.get("env_steps", 0))
     at, xa, xb = x_at_equal_steps(mine[seed].get("x_curve", []), theirs[seed].get("x_curve", []))
     bound, exact = ratio_bound(a, b, trained)
     rows.append({"seed": seed, "steps_to_50": a, "baseline_steps_to_50": b,
@@ -757,13 +760,20 @@ def _reached(stats: dict, members: int) -> str:
   return f"{_spread(stats, fmt_steps)}, {stats['reached']} of {members}"
 
 
+def _trained(r: dict) -> str:
+  """An arm's env steps per member; a range where its merged runs trained for different
+  budgets (e.g. '60,047,360-80,035,840')."""
+  steps = sorted({m.get("env_steps", r["env_steps"]) for m in r["members"]})
+  return f"{steps[0]:,}" if len(steps) == 1 else f"{steps[0]:,}-{steps[-1]:,}"
+
+
 def _arm_row(name: str, r: dict) -> str:
   if "aggregate" not in r:
     return f"| {name} | {r['entry']} | - | - | {r['status']} | 0 | - | - | - | - | - |"
   agg, p = r["aggregate"], r["aggregate"]["members"]
   ret = lambda x: f"{x:.1f}"
   return (f"| {name} | {r['entry']} | {r['body']} | {r['agent']} | {r['status']} | "
-          f"{r['env_steps']:,} of {r['target_steps']:,} | {_reached(agg['steps_to_50'], p)} | "
+          f"{_trained(r)} of {r['target_steps']:,} | {_reached(agg['steps_to_50'], p)} | "
           f"{_reached(agg['steps_to_90'], p)} | {_spread(agg['final_success'], _pct)} | "
           f"{_spread(agg['final_return'], ret)} | "
           f"{_spread(agg['final_rule_agreement'], lambda x: f'{x:.2f}')} |")

@@ -858,3 +858,26 @@ def test_steps_given_with_only_leave_the_other_arms_budgets_alone(tmp_path):
   assert {t.steps for t in every} == {400_000} and study.status(every[0]) == INCOMPLETE
   with pytest.raises(UserError, match="unknown arm.s. late of tiny; arms: source, moved, scratch"):
     study.only_arms(TINY, "moved,late")
+
+
+def test_a_merged_baseline_bounds_each_seed_by_its_own_budget(tmp_path):
+  """Seeds 0-1's scratch trained to 300k, seed 2's (another root) to 100k, none reaching 50%:
+  seed 2's arm at 200k is not sooner than a baseline that stopped at 100k (its ratio bound is
+  200k / 100k, not 200k / 300k), and the arm's row gives the range of budgets."""
+  first, second = str(tmp_path / "a"), str(tmp_path / "b")
+  _fake_run(os.path.join(first, "rep"), "scratch", "damaged-ball", (0, 1), [(0, 0, 0, 0)] * 2)
+  _fake_run(os.path.join(first, "rep"), "moved", "damaged-ball", (0, 1),
+            [(0, 0, 1, 1), (0, 0, 1, 1)])
+  _fake_run(os.path.join(second, "rep"), "scratch", "damaged-ball", (2,), [(0, 0)])
+  _fake_run(os.path.join(second, "rep"), "moved", "damaged-ball", (2,), [(0, 0, 1, 1)])
+  out = tmp_path / "out"
+  argv = ["rep", "--arena", "short", "--jobs", "1", "--root", first,
+          "--report-only", "--merge", second, "--out", str(out)]
+  assert study.main(argv, {"rep": REPORTED}) == 0
+  data = json.load(open(out / "table.json"))
+  (c,) = data["comparisons"]
+  assert [(r["seed"], r["ratio"], r["sooner"]) for r in c["per_seed"]] == [
+      (0, pytest.approx(2 / 3), True), (1, pytest.approx(2 / 3), True), (2, 2.0, False)]
+  assert c["seeds_sooner"] == 2
+  text = open(out / "table.md").read()
+  assert "| scratch | train | damaged-ball | hrl | complete | 100,000-300,000 of 300,000 |" in text
