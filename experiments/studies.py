@@ -1,10 +1,14 @@
 """The paper's studies as data (`STUDIES`), run by `python -m experiments.study NAME`.
 
-Budgets are env steps per member, by arena. Full arena: what the GPU runs of `results/gpu`
-needed: the ball reaches 50% held-out success at ~8-9M (12M each), the ant from scratch at
-~100M (120M for an ant that others transfer from or that is compared on its own), and 60M for
-each damaged-ant and ball -> ant destination. Short arena (what fits a CPU): ball and damaged
-ball 1M, every ant 3M.
+Budgets are env steps per member, by arena. Full arena: what the GPU runs needed: a ball or
+damaged ball 12M (its soft settings' sources reach 50% held-out success at 9.8-12.3M), 24M for a
+ball source that others transfer from (`SOFT_SOURCE`), the ant from scratch ~100M (120M for an
+ant that others transfer from or that is compared on its own), and 60M for each damaged-ant and
+ball -> ant destination. Short arena (what fits a CPU): ball and damaged ball 1M, every ant 3M.
+
+Every arm trains with `hrljax.train`'s defaults for its body but for its flags: a hierarchical
+agent on a ball takes the soft settings (`hrljax.train.SOFT_HRL`); the arms recorded before
+they became the ball's defaults pin the settings they ran with (`CONSTANT`).
 """
 
 from __future__ import annotations
@@ -24,6 +28,17 @@ one H100 a 3-member ant population's evaluation (256 envs a member, 1000 steps, 
 other) took 3.6-3.9 s against 0.3 s for an update, so evaluating every 10 updates spent 44-46%
 of a call's wall (198 of 445 s; training 158 s, compile 89 s:
 results/transfer-ant-ll-episode-gpu-h100-2026-12-23). Every 25, a 60M-step arm fits one call."""
+
+CONSTANT = ("--k", "10", "--blocks-per-rollout", "4", "--guide-form", "average",
+            "--ll-discount-mode", "constant", "--hl.entropy-cost", "0.01")
+"""A hierarchical agent's settings on a ball before `hrljax.train.SOFT_HRL` became its
+defaults (2026-12-24): the dataclass defaults, which the ant keeps (0.5 s subgoals, the LL's
+discount over the whole episode, Eq. (1)'s guiding reward, a constant HL entropy bonus of 0.01).
+Pinned in the ball arms of `hl-navigation` and `transfer-ant-ll`, recorded with them."""
+SOFT_SOURCE = {"short": 1_000_000, "full": 24_000_000}
+"""A ball source with the soft settings (`hrljax.train.SOFT_HRL`, the ball's defaults): on the
+GPU's full arena 50% held-out success at 9.8-12.3M and 90% at 11.5-16.4M on 4 of seeds 0-4
+(results/ball-to-ant-5-seeds-gpu-2026-12-24), so 24M where other arms transfer from it."""
 
 HL_LL_MODES = (("frozen", "fresh"), ("frozen", "finetune"), ("finetune", "fresh"),
                ("finetune", "finetune"))
@@ -47,8 +62,8 @@ def fig4_damaged_ball() -> Study:
   """Ball -> damaged ball: the four HL/LL modes against scratch, and the flat baseline."""
   transfers = tuple(_hrl_transfer("source", "ball", "damaged-ball", hl, ll, DAMAGED_BALL)
                     for hl, ll in HL_LL_MODES)
-  arms = (_train("source", "ball", BALL), _train("scratch", "damaged-ball", DAMAGED_BALL),
-          *transfers,
+  arms = (_train("source", "ball", SOFT_SOURCE),
+          _train("scratch", "damaged-ball", DAMAGED_BALL), *transfers,
           _train("flat-source", "ball", BALL, "--agent", "flat"),
           _transfer("flat-finetune", "flat-source", "ball", "damaged-ball", DAMAGED_BALL,
                     "--agent", "flat"),
@@ -93,7 +108,7 @@ def fig4_ball_to_ant() -> Study:
   return Study("fig4-ball-to-ant",
                "Figure 4 (right): the ball's HL moved to the ant (another body: the LL is "
                "always fresh), frozen or finetuned, against the ant from scratch.",
-               (_train("source", "ball", BALL), _train("scratch", "ant", ANT_DESTINATION),
+               (_train("source", "ball", SOFT_SOURCE), _train("scratch", "ant", ANT_DESTINATION),
                 *moved), tuple(Comparison(m.name, "scratch") for m in moved), EVAL_25)
 
 
@@ -205,7 +220,8 @@ def transfer_ant_ll() -> Study:
   """Why the ant's LL under the ball's frozen HL stalls (issue: transfer that works): the LL's
   reward form, its discount and a cost of falling, each arm a fresh ant LL under a frozen ball
   HL; and under the scripted HL, which navigates by construction."""
-  arms = (_train("source", "ball", BALL), _train("source-block", "ball", BALL, *BLOCK),
+  arms = (_train("source", "ball", BALL, *CONSTANT),
+          _train("source-block", "ball", BALL, *CONSTANT, *BLOCK),
           _train("scratch", "ant", ANT_DESTINATION),
           _train("scripted", "ant", ANT_DESTINATION, *SCRIPTED),
           _transfer("frozen", "source", "ball", "ant", ANT_DESTINATION, *FROZEN_FRESH,
@@ -269,9 +285,6 @@ def transfer_ant_ll() -> Study:
                 Comparison("frozen-soft-k20-episode", "scratch-fall-horizon")), EVAL_25)
 
 
-SOFT_SOURCE = {"short": 1_000_000, "full": 24_000_000}
-"""The soft ball source's budget in the GPU's ball -> ant runs (`transfer-ant-ll`'s
-`source-soft-k20 --steps 24000000`): 50% held-out success at 9.8-12.3M on 4 of seeds 0-4."""
 ANT_VIA_BALL = {"short": 3_000_000, "full": 100_000_000}
 """The ant source made from the ball: the finetuned ball -> ant arm ended at 93 / 32 / 82% at
 60M (results/ball-to-ant-gpu-h100-2026-12-23, still rising); issue 18 asks >= 80% on every
@@ -299,32 +312,32 @@ HL_SOURCES = (("source", ()), ("source-progress", PROGRESS), ("source-explore", 
               ("source-block-explore", (*PROGRESS, *BLOCK, *EXPLORE)),
               ("source-block-k20-explore", (*PROGRESS, *BLOCK, *EXPLORE, *LONG_BLOCKS)),
               ("source-soft-k20-explore", SOFT_K20), ("source-floor", HL_FLOOR))
-"""The ball sources of `hl-navigation`: today's default, then one change, three, four, or five
-(the fifth: the LL's discount across a subgoal boundary halved instead of cut); and today's
-default with its HL's entropy held near 1 nat (`HL_FLOOR`)."""
+"""The ball sources of `hl-navigation`: the constant settings (`CONSTANT`), then one change,
+three, four, or five (the fifth: the LL's discount across a subgoal boundary halved instead of
+cut); and the constant settings with the HL's entropy held near 1 nat (`HL_FLOOR`)."""
 
 
 def hl_navigation() -> Study:
   """Which ball source learns fast and hands a new LL an HL that navigates (issue: transfer that
   works): each source's own learning, and its HL frozen over a fresh damaged-ball LL."""
-  sources = tuple(_train(name, "ball", BALL, *flags) for name, flags in HL_SOURCES)
+  sources = tuple(_train(name, "ball", BALL, *CONSTANT, *flags) for name, flags in HL_SOURCES)
   moved = tuple(_transfer(f"frozen-{name}", name, "ball", "damaged-ball", DAMAGED_BALL,
                           *FROZEN_FRESH) for name, _ in HL_SOURCES)
-  scratch = _train("scratch", "damaged-ball", DAMAGED_BALL)
+  scratch = _train("scratch", "damaged-ball", DAMAGED_BALL, *CONSTANT)
   soft_scratch = _train("scratch-soft-k20-explore", "damaged-ball", DAMAGED_BALL, *SOFT_K20)
-  scripted = _train("scripted", "damaged-ball", DAMAGED_BALL, *SCRIPTED)
+  scripted = _train("scripted", "damaged-ball", DAMAGED_BALL, *CONSTANT, *SCRIPTED)
   soft_finetune = _transfer("finetune-source-soft-k20-explore", "source-soft-k20-explore",
                             "ball", "damaged-ball", DAMAGED_BALL, *FINETUNE_FRESH)
   return Study("hl-navigation",
                "Ball sources with the guiding reward paid per step's progress, with a falling "
                "HL entropy bonus, and both with block-mode LL discounting (0.5 s or 1 s "
-               "subgoals), against today's default; each source's HL frozen over a fresh "
+               "subgoals), against the constant settings; each source's HL frozen over a fresh "
                "damaged-ball LL against the damaged ball from scratch, and the scripted HL "
                "that steers to the gaps over a fresh damaged-ball LL (the best a frozen HL "
                "could do); the soft source's settings from scratch on the damaged ball (does "
                "its transfer owe its speed to the HL or to the LL's settings?); and that "
                "source's HL finetuned instead of frozen over a fresh damaged-ball LL; and "
-               "today's default with its HL's entropy held near 1 nat.",
+               "the constant settings with the HL's entropy held near 1 nat.",
                (*sources, scratch, soft_scratch, scripted, *moved, soft_finetune),
                (*(Comparison(a.name, "source") for a in sources[1:]),
                 Comparison("scripted", "scratch"),

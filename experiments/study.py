@@ -1242,8 +1242,7 @@ def _check_train_flags(tasks: tuple[Task, ...], gpu: bool) -> None:
       continue
     argv = list(task.argv)
     try:
-      defaults = train.machine_defaults(train.preparse_arena(argv), gpu)
-      train.parse(argv, defaults).config.validate()
+      train.parse_train(argv, gpu).config.validate()
     except (UserError, ValueError) as e:
       raise UserError(f"arm {task.arm}: {e}") from e
 

@@ -2,7 +2,9 @@
 
 Every `TrainConfig` field is a flag (`--help` lists them with their defaults). `--arena`
 picks the arena preset the env starts from; with no flags at all the defaults fit the machine:
-a short-arena run of a few minutes on a CPU, a full-size run on a GPU.
+a short-arena run of a few minutes on a CPU, a full-size run on a GPU. A hierarchical agent on a
+body that cannot fall (ball, damaged ball) takes the settings of `SOFT_HRL` instead of the
+dataclass defaults, each unless its flag is given.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ from typing import Annotated
 import jax
 import tyro
 
-from hrljax.envs import ARENAS, ArenaName, make_config
+from hrljax.envs import ARENAS, ArenaName, get_walker, make_config
 from hrljax.hrl.config import TrainConfig
 from hrljax.run import cache, devices, loop, rundir
 from hrljax.run.devices import SHARD_ENVS, Shard
@@ -24,6 +26,11 @@ from hrljax.run.errors import ArgumentParser, UserError, cli, parse_flags
 @dataclasses.dataclass(frozen=True)
 class TrainArgs:
   """Train an agent on the walls corridor.
+
+  A hierarchical agent on a body that cannot fall (ball, damaged-ball) takes 1 s subgoals (--k
+  20 --blocks-per-rollout 2), --guide-form progress, --ll-discount-mode block
+  --ll-boundary-discount 0.5 and --hl.entropy-cost 0.05 --hl.entropy-cost-final 0.001 instead
+  of the defaults listed, each unless its flag is given (`hrljax.train.SOFT_HRL`).
 
   Attributes:
     config: the run's configuration.
@@ -76,6 +83,55 @@ def preparse_arena(argv: list[str]) -> str | None:
   return known.arena
 
 
+SOFT_HRL = ((("--k",), "k", 20), (("--blocks-per-rollout",), "blocks_per_rollout", 2),
+            (("--guide-form",), "guide_form", "progress"),
+            (("--ll-discount-mode",), "ll_discount_mode", "block"),
+            (("--ll-boundary-discount", "--ll-discount-mode"), "ll_boundary_discount", 0.5),
+            (("--hl.entropy-cost",), "hl.entropy_cost", 0.05),
+            (("--hl.entropy-cost-final", "--hl.entropy-cost"), "hl.entropy_cost_final", 0.001))
+"""(flags, field, value): a hierarchical agent's settings on a body that cannot fall (ball,
+damaged ball), each unless one of its flags is given: 1 s subgoals (20 LL steps, the rollout
+kept at 40), the LL's discount halved across a subgoal boundary, its guiding reward paid per
+step's progress, and the HL's entropy bonus falling from 0.05 to 0.001 (the "soft" settings of
+docs/design.md). On the GPU's full arena, seeds 0-4, these ball sources passed 90% held-out
+success on 4 of 5 by 16.4M env steps, where the constant-discount settings (the dataclass
+defaults, which the ant keeps) passed 50% on none of 5 in 12M and on 2 of 3 in 24M; only their
+HLs transfer: frozen over a fresh ant LL they beat the ant from scratch on 2 of 5 seeds
+(results/ball-to-ant-5-seeds-gpu-2026-12-24, results/fig4-damaged-ball-gpu-h200-2026-12-24)."""
+
+
+def given(argv: list[str], flag: str) -> bool:
+  """Whether `flag` (e.g. '--hl.entropy-cost') is on the command line, as '--a-b', '--a_b' or
+  with '=value'."""
+  norm = lambda a: a.split("=")[0].replace("_", "-")
+  return any(norm(a) == flag for a in argv if a.startswith("--"))
+
+
+def _replaced(cfg, field: str, value):
+  """`cfg` with the dotted `field` ('hl.entropy_cost') set to `value`."""
+  head, _, rest = field.partition(".")
+  inner = _replaced(getattr(cfg, head), rest, value) if rest else value
+  return dataclasses.replace(cfg, **{head: inner})
+
+
+def body_defaults(cfg: TrainConfig, argv: list[str]) -> TrainConfig:
+  """`cfg` with `SOFT_HRL`'s settings where they apply: a hierarchical agent on a body that
+  cannot fall, each setting unless one of its flags is in `argv`."""
+  if not cfg.agent_spec.hierarchical or get_walker(cfg.body).can_fall:
+    return cfg
+  for flags, field, value in SOFT_HRL:
+    if not any(given(argv, f) for f in flags):
+      cfg = _replaced(cfg, field, value)
+  return cfg
+
+
+def parse_train(argv: list[str], gpu: bool | None = None) -> TrainArgs:
+  """`hrljax.train`'s command line as it trains: `parse` over this machine's defaults (or a
+  GPU's or a CPU's, with `gpu`) for `--arena`, then the body's (`body_defaults`)."""
+  args = parse(argv, machine_defaults(preparse_arena(argv), gpu))
+  return dataclasses.replace(args, config=body_defaults(args.config, argv))
+
+
 def parse(argv: list[str], defaults: TrainConfig, prog: str = "hrljax.train") -> TrainArgs:
   """Parses `argv` into `TrainArgs` on top of `defaults` (tyro; `--help` exits here).
 
@@ -99,7 +155,7 @@ def parse(argv: list[str], defaults: TrainConfig, prog: str = "hrljax.train") ->
 def main(argv: list[str]) -> int:
   devices.initialize()
   cache.enable()
-  args = parse(argv, machine_defaults(preparse_arena(argv)))
+  args = parse_train(argv)
   cfg = args.config
   cfg.validate()  # before the placement reads its sizes
   placement = devices.placement(args.devices, cfg.num_envs, cfg.population_size, args.shard)

@@ -27,7 +27,7 @@ from hrljax.hrl import population
 from hrljax.run import cache, configio, loop, rundir
 from hrljax.run.errors import ArgumentParser, UserError, cli
 from hrljax.run.source import HLMode, LLMode, Source
-from hrljax.train import parse
+from hrljax.train import given, parse
 
 HL_MODES: tuple[str, ...] = typing.get_args(HLMode)
 LL_MODES: tuple[str, ...] = typing.get_args(LLMode)
@@ -176,10 +176,6 @@ def plan(argv: list[str]):
   return src_dir, src, dst, known.hl, ll_mode, run_dir, args.time_budget_s, j
 
 
-def _given(argv: list[str], flag: str) -> bool:
-  return any(a == flag or a.startswith(flag + "=") for a in argv)
-
-
 def falls_first(src: TrainConfig, dst: str, ll_mode: str) -> bool:
   """Whether a transfer trains a fresh LL on a body `dst` that can fall from a source whose body
   cannot (the case `FALLING_LL` is for)."""
@@ -197,7 +193,7 @@ def notes(src: TrainConfig, dst: TrainConfig, ll_mode: str, argv: list[str]) -> 
   """
   if falls_first(src, dst.body, ll_mode):
     changed = [(flag, getattr(src, field), value) for flag, field, value in FALLING_LL
-               if not _given(argv, flag) and getattr(src, field) != value]
+               if not given(argv, flag) and getattr(src, field) != value]
     if not changed:
       return []
     now = _flags_text((flag, value) for flag, _, value in changed)
@@ -206,7 +202,7 @@ def notes(src: TrainConfig, dst: TrainConfig, ll_mode: str, argv: list[str]) -> 
             f"{now} (results/ball-to-ant-gpu-h100-2026-12-23); give {was} to keep the "
             f"source's"]
   if (not get_walker(dst.body).can_fall or dst.ll_discount_mode != "block"
-      or _given(argv, "--ll-discount-mode")):
+      or given(argv, "--ll-discount-mode")):
     return []
   return [f"note: the {dst.body} LL takes the source's block discount (cut at every subgoal); "
           "under it the GPU's ant LLs ended most episodes by leaping or flipping "

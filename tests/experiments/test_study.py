@@ -45,7 +45,7 @@ def _resolve(study_: Study, opts: Options) -> dict[str, TrainConfig]:
   for task in study.plan(study_, opts):
     argv = list(task.argv)
     if task.entry == "train":
-      args = train.parse(argv, train.machine_defaults(train.preparse_arena(argv)))
+      args = train.parse_train(argv)
       cfg = args.config
       cfg.validate()
       assert args.run == task.run_dir and cfg.env.arena == ARENAS[opts.arena]
@@ -230,7 +230,7 @@ def test_every_study_resolves_through_the_real_parsers(tmp_path, monkeypatch, ar
 def test_tiny_flags_make_the_tiny_config(tmp_path):
   """The end-to-end study below trains `tiny_config`, so its arms share compiled functions."""
   argv = ["--seeds", "0", "1", "--total-steps", "160", "--arena", "short", *TINY_FLAGS]
-  cfg = train.parse(argv, train.machine_defaults("short")).config
+  cfg = train.parse_train(argv).config
   assert configio.differences(cfg, tiny_config(seeds=(0, 1))) == []
 
 

@@ -17,12 +17,14 @@ about a third less (a tiny CPU run's compile 51 s instead of 75 s)."""
 
 def tiny_config(**overrides) -> TrainConfig:
   """Ball on the short arena, one physics step per env step, 8 envs, k=5, 2 blocks a rollout
-  (80 env steps an update)."""
+  (80 env steps an update), with the ball's other settings of `hrljax.train.SOFT_HRL` (what
+  `hrljax.train` gives a ball from `TINY_FLAGS`)."""
   cfg = TrainConfig(body="ball", env=make_config("short", time_limit=40, timestep=TINY_TIMESTEP),
                     num_envs=8, k=5, blocks_per_rollout=2, total_steps=160, eval_every=1,
-                    eval_envs=2, checkpoint_every=1,
-                    hl=PPOConfig(discount=0.97, entropy_cost=1e-2, num_minibatches=2,
-                                 update_epochs=2),
+                    eval_envs=2, checkpoint_every=1, guide_form="progress",
+                    ll_discount_mode="block", ll_boundary_discount=0.5,
+                    hl=PPOConfig(discount=0.97, entropy_cost=0.05, entropy_cost_final=0.001,
+                                 num_minibatches=2, update_epochs=2),
                     ll=PPOConfig(num_minibatches=2, update_epochs=2))
   return dataclasses.replace(cfg, **overrides)
 
