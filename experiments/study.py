@@ -76,7 +76,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from experiments.summarize import (half_verdict, median_ratio, ratio_bound, sooner,  # noqa: E402
                                   within_half, write_markdown)
-from hrljax.run import metrics  # noqa: E402
+from hrljax.run import lock, metrics  # noqa: E402
 from hrljax.run.errors import ArgumentParser, UserError, check_writable_dir, cli  # noqa: E402
 from hrljax.run.rundir import CHECKPOINT_DIR, CONFIG_FILE, load_config, read_summary  # noqa: E402
 
@@ -955,12 +955,13 @@ def write_report(study: Study, tasks: tuple[Task, ...], opts: Options, out: str,
 
 
 def _without(skip_dirs: tuple[str, ...], keep_checkpoint: str | None = None):
-  """A tarfile filter dropping `NAME/<arm>/<d>` for d in `skip_dirs`, and every checkpoint but
-  `keep_checkpoint` (a folder name under checkpoints/)."""
+  """A tarfile filter dropping `NAME/<arm>/<d>` for d in `skip_dirs`, every checkpoint but
+  `keep_checkpoint` (a folder name under checkpoints/), and the run's lock file (it means
+  nothing on another machine)."""
 
   def keep(info: tarfile.TarInfo) -> tarfile.TarInfo | None:
     parts = info.name.split("/")
-    if len(parts) > 2 and parts[2] in skip_dirs:
+    if len(parts) > 2 and (parts[2] in skip_dirs or parts[2] == lock.LOCK_FILE):
       return None
     if len(parts) > 3 and parts[2] == CHECKPOINT_DIR and parts[3] != keep_checkpoint:
       return None

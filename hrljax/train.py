@@ -63,12 +63,13 @@ def on_gpu() -> bool:
 
 def machine_defaults(arena: str | None, gpu: bool | None = None) -> TrainConfig:
   """The embedded default run for this machine (or, with `gpu`, for a GPU or a CPU one):
-  short-arena ball for a few minutes on a CPU, a full-size run on a GPU."""
+  short-arena ball for a few minutes on a CPU (1M env steps: the ball's soft settings passed 50%
+  held-out success at 563k-973k on 8 of 9 seeds there), a full-size run on a GPU."""
   if on_gpu() if gpu is None else gpu:
     return TrainConfig(env=make_config(arena or "full"), num_envs=2048,
                        total_steps=100_000_000, hl_warmup_steps=5_000_000, eval_every=25,
                        eval_envs=256, checkpoint_every=50)
-  return TrainConfig(env=make_config(arena or "short"), num_envs=64, total_steps=600_000,
+  return TrainConfig(env=make_config(arena or "short"), num_envs=64, total_steps=1_000_000,
                      hl_warmup_steps=200_000, eval_every=20, eval_envs=16,
                      checkpoint_every=20)
 

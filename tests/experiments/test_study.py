@@ -70,7 +70,8 @@ def _resolve(study_: Study, opts: Options) -> dict[str, TrainConfig]:
 
 
 RECORDED = ("ball-to-ant-gpu-h100-2026-12-23", "transfer-ant-ll-episode-gpu-h100-2026-12-23",
-            "transfer-ant-ll-gpu-h200-2026-12-22", "ball-to-ant-warmup-gpu-h200-2026-12-23")
+            "transfer-ant-ll-gpu-h200-2026-12-22", "ball-to-ant-warmup-gpu-h200-2026-12-23",
+            "ball-to-ant-5-seeds-gpu-2026-12-24")
 """The results pages whose `runs.tgz` holds `transfer-ant-ll` runs made on the GPU."""
 RESULTS = os.path.join(os.path.dirname(__file__), "..", "..", "results")
 
@@ -101,11 +102,11 @@ def test_the_recorded_gpu_arms_still_resolve_to_the_configs_they_ran(tmp_path, m
     recorded = _recorded_configs(page, "transfer-ant-ll", tmp_path)
     assert recorded, page
     for arm, cfg in recorded.items():
-      assert cfg.member_seeds == (0, 1, 2)
-      assert set(configio.differences(cfg, resolved[arm])) <= {"seeds", "total_steps",
+      assert cfg.member_seeds in ((0, 1, 2), (3, 4))
+      assert set(configio.differences(cfg, resolved[arm])) <= {"seed", "seeds", "total_steps",
                                                                "eval_every"}, (page, arm)
       seen.add(arm)
-  assert {"scratch", "frozen-soft-k20-fall", "frozen-soft-k20-episode",
+  assert {"scratch", "source-soft-k20", "frozen-soft-k20-fall", "frozen-soft-k20-episode",
           "finetuned-soft-k20-episode", "scripted-k20-episode"} <= seen
 
 
@@ -117,7 +118,16 @@ def test_every_study_resolves_through_the_real_parsers(tmp_path, monkeypatch, ar
   ball = configs["fig4-damaged-ball"]
   assert ball["frozen-finetune"].freeze_hl and not ball["finetune-fresh"].freeze_hl
   assert (ball["flat-finetune"].agent, ball["flat-finetune"].body) == ("flat", "damaged-ball")
-  assert ball["source"].total_steps == (12_000_000 if arena == "full" else 1_000_000)
+  assert ball["source"].total_steps == (24_000_000 if arena == "full" else 1_000_000)
+  assert ball["scratch"].total_steps == (12_000_000 if arena == "full" else 1_000_000)
+  soft_form = lambda c: (c.k, c.guide_form, c.ll_discount_mode, c.ll_boundary_discount,
+                         c.hl.entropy_cost, c.hl.entropy_cost_final)
+  # the paper's studies take the ball's defaults, hrljax.train.SOFT_HRL; the ant keeps its own
+  assert {soft_form(ball[a]) for a in ("source", "scratch", "frozen-fresh", "finetune-fresh")
+          } == {(20, "progress", "block", 0.5, 0.05, 0.001)}
+  assert soft_form(configs["fig3"]["hrl-noguide-ball"]) == soft_form(ball["source"])
+  assert soft_form(configs["fig3"]["hrl-ant"]) == (10, "average", "constant", 0.0, 0.01, None)
+  assert (ball["flat-source"].k, ball["flat-source"].ll_discount_mode) == (10, "constant")
   ant = configs["fig4-damaged-ant"]
   assert {c.body for c in ant.values()} == {"ant", "ant-3legs", "ant-2legs", "ant-1leg"}
   assert ant["source"].total_steps == (120_000_000 if arena == "full" else 3_000_000)
@@ -756,6 +766,7 @@ def _check_pack(pack, source: str) -> None:
   assert {n.split("/")[1] for n in names} == {"source", "moved", "scratch"}
   assert "tiny/moved/metrics.jsonl" in names and "tiny/scratch/summary.json" in names
   assert not [n for n in names if "/checkpoints" in n or "/tensorboard" in n]
+  assert not [n for n in names if n.endswith("/.lock")]  # the runs' locks stay behind
   with tarfile.open(pack / "tiny-sources.tgz") as tar:
     names = tar.getnames()
   assert {n.split("/")[1] for n in names} == {"source"}

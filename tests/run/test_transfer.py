@@ -108,7 +108,8 @@ def test_population_sizes_must_match(population_source, tmp_path, capsys):
 def test_ll_reward_stream_is_the_guiding_reward_alone(source_run):
   """Recomputes Eq. (1)'s dense terms from the rollout's positions: the LL's training rewards
   equal them exactly, so no task-reward term reaches the LL."""
-  cfg = dataclasses.replace(load_policy(source_run).config, body="damaged-ball", freeze_hl=True)
+  cfg = dataclasses.replace(load_policy(source_run).config, body="damaged-ball", freeze_hl=True,
+                            guide_form="average")
   trainer = make_train(cfg)
   hl = load_policy(source_run).hl_params
   state = jax.jit(lambda k: trainer.init(k, hl))(jax.random.PRNGKey(1))
@@ -211,7 +212,9 @@ def test_the_transfer_notes_what_it_changed_and_how_to_keep_the_sources():
                          "average --ll-fall-reward -1 (")
   assert note.endswith("give --ll-discount-mode block --ll-boundary-discount 0.5 --guide-form "
                        "progress --ll-fall-reward 0 to keep the source's")
-  (note,) = transfer.notes(tiny_config(), ant, "fresh", ["--guide-form", "average"])
+  constant = tiny_config(ll_discount_mode="constant", ll_boundary_discount=0.0,
+                         guide_form="average")  # a ball source of the constant settings
+  (note,) = transfer.notes(constant, ant, "fresh", ["--guide-form", "average"])
   assert "takes --ll-fall-reward -1 (" in note and note.endswith("give --ll-fall-reward 0 to "
                                                                   "keep the source's")
   given = ["--ll-discount-mode", "constant", "--ll-boundary-discount=0", "--guide-form",
