@@ -578,6 +578,15 @@ def test_report_of_hand_written_runs(tmp_path):
   assert os.path.getsize(tmp_path / "out" / "curves.png") > 10_000
 
 
+def _merged(first: str, second: str, out) -> tuple[list[str], dict]:
+  """`--report-only --merge` of the `rep` study's runs under `first` and `second` into `out`:
+  the command line and the report's table.json."""
+  argv = ["rep", "--arena", "short", "--jobs", "1", "--root", first,
+          "--report-only", "--merge", second, "--out", str(out)]
+  assert study.main(argv, {"rep": REPORTED}) == 0
+  return argv, json.load(open(out / "table.json"))
+
+
 def test_runs_of_other_seeds_under_other_roots_report_as_one_population(tmp_path, capsys):
   """Seeds 0-1 under one root and seed 2 under another (`--report-only --merge`): each arm's
   members by seed, its statistics, band and comparisons over all three; a run still
@@ -593,10 +602,7 @@ def test_runs_of_other_seeds_under_other_roots_report_as_one_population(tmp_path
             complete=False)
   _fake_run(os.path.join(second, "rep"), "moved", "damaged-ball", (2,), [(0.5, 1, 1, 1)])
   out = tmp_path / "out"
-  argv = ["rep", "--arena", "short", "--jobs", "1", "--root", first,
-          "--report-only", "--merge", second, "--out", str(out)]
-  assert study.main(argv, {"rep": REPORTED}) == 0
-  data = json.load(open(out / "table.json"))
+  argv, data = _merged(first, second, out)
   moved = data["arms"]["moved"]
   assert data["seeds"] == [0, 1, 2] and moved["seeds"] == [0, 1, 2]
   assert [m["seed"] for m in moved["members"]] == [0, 1, 2]
@@ -882,10 +888,7 @@ def test_a_merged_baseline_bounds_each_seed_by_its_own_budget(tmp_path):
   _fake_run(os.path.join(second, "rep"), "scratch", "damaged-ball", (2,), [(0, 0)])
   _fake_run(os.path.join(second, "rep"), "moved", "damaged-ball", (2,), [(0, 0, 1, 1)])
   out = tmp_path / "out"
-  argv = ["rep", "--arena", "short", "--jobs", "1", "--root", first,
-          "--report-only", "--merge", second, "--out", str(out)]
-  assert study.main(argv, {"rep": REPORTED}) == 0
-  data = json.load(open(out / "table.json"))
+  _, data = _merged(first, second, out)
   (c,) = data["comparisons"]
   assert [(r["seed"], r["ratio"], r["sooner"]) for r in c["per_seed"]] == [
       (0, pytest.approx(2 / 3), True), (1, pytest.approx(2 / 3), True), (2, 2.0, False)]
