@@ -2,7 +2,7 @@
 
     python -m experiments.study NAME [--seeds 0 1 2 3 4] [--budget-s 540] [--arena short|full]
         [--root runs/studies] [--jobs N] [--steps N] [--args "train flags"] [--out DIR]
-        [--pack OUT_DIR [--pack-policies]] [--unpack TGZ ...] [--only arm,arm]
+        [--pack OUT_DIR [--pack-policies] [--pack-whole]] [--unpack TGZ ...] [--only arm,arm]
         [--report-only [--merge ROOT ...]] [--gpu-memory F]
 
 A `Study` is a tuple of `Arm`s: each arm is one population run (one member per seed) of
@@ -37,7 +37,8 @@ size; an incomplete one whole, to resume) and `NAME-resume.tgz` (every other inc
 with its newest checkpoint) to OUT, each split into `.partN` files under `PACK_LIMIT` bytes when
 larger; with `--pack-policies` also `NAME-policies.tgz` (every other complete arm as a
 transfer-only copy: its final policies, to render or evaluate where the checkpoint was not
-trained).
+trained); with `--pack-whole` the resume archive holds every other arm whole, complete or not,
+so that a later call can run a complete arm on (`--only ARM --steps N`).
 `--unpack` restores such archives under ROOT (runs already there are kept; a run in `-runs.tgz`
 and in another archive comes from the other, with its checkpoint), so a later call on a fresh
 machine resumes and transfers from them.
@@ -1071,9 +1072,11 @@ def _pack_archive(path: str, add: Callable[[tarfile.TarFile], None], files: list
 
 
 def pack(study: Study, tasks: tuple[Task, ...], report_dir: str, out: str,
-         log: Callable[[str], None] = print, policies: bool = False) -> list[str]:
+         log: Callable[[str], None] = print, policies: bool = False,
+         whole: bool = False) -> list[str]:
   """Writes the report files, `NAME-runs.tgz`, `NAME-sources.tgz` (source arms that have a
-  checkpoint), `NAME-resume.tgz` (the other arms that are incomplete and have one) and, with
+  checkpoint), `NAME-resume.tgz` (the other arms that are incomplete and have one; with `whole`,
+  the complete ones too, so that a later call can run them on with `--steps`) and, with
   `policies`, `NAME-policies.tgz` (the other complete arms, transfer-only copies) to `out`, at
   most `PACK_FILES` files, in that order of precedence; returns them. Archives that would need
   more files are left out, saying so."""
@@ -1088,11 +1091,12 @@ def pack(study: Study, tasks: tuple[Task, ...], report_dir: str, out: str,
     _pack_archive(os.path.join(out, f"{study.name}-sources.tgz"),
                   _add_sources(sources, study.name, log), files, "the sources", log)
   resumable = tuple(t for t in tasks if t.arm not in study.sources and _has_checkpoint(t)
-                    and status(t) == INCOMPLETE)
+                    and (whole or status(t) == INCOMPLETE))
   if resumable:
     _pack_archive(os.path.join(out, f"{study.name}-resume.tgz"),
-                  _add_resumable(resumable, study.name), files, "the incomplete arms", log)
-  done = tuple(t for t in tasks if policies and t.arm not in study.sources
+                  _add_resumable(resumable, study.name), files,
+                  "the arms packed whole" if whole else "the incomplete arms", log)
+  done = tuple(t for t in tasks if policies and not whole and t.arm not in study.sources
                and _has_checkpoint(t) and status(t) == COMPLETE)
   if done:
     _pack_archive(os.path.join(out, f"{study.name}-policies.tgz"),
@@ -1170,6 +1174,10 @@ def parse(argv: list[str]) -> argparse.Namespace:
   p.add_argument("--pack-policies", action="store_true",
                  help="with --pack: also NAME-policies.tgz, every complete arm that is not a "
                       "source as a transfer-only copy, to render or evaluate on another machine")
+  p.add_argument("--pack-whole", action="store_true",
+                 help="with --pack: every arm that is not a source whole, with its newest "
+                      "checkpoint, in NAME-resume.tgz (complete ones too: a later call can run "
+                      "them on with --steps); --pack-policies then adds nothing")
   p.add_argument("--unpack", nargs="+", default=[], metavar="TGZ",
                  help="archives of an earlier --pack to restore under ROOT first")
   p.add_argument("--only", default=None, help="run only these arms (comma-separated)")
@@ -1227,8 +1235,9 @@ def _check_options(args: argparse.Namespace) -> None:
       check_writable_dir(path, what)
   if args.merge and not args.report_only:
     raise UserError("--merge only reports: give --report-only too")
-  if args.pack_policies and args.pack is None:
-    raise UserError("--pack-policies adds to a pack: give --pack OUT_DIR too")
+  for flag, on in (("--pack-policies", args.pack_policies), ("--pack-whole", args.pack_whole)):
+    if on and args.pack is None:
+      raise UserError(f"{flag} adds to a pack: give --pack OUT_DIR too")
   missing = [root for root in args.merge if not os.path.isdir(os.path.join(root, args.name))]
   if missing:
     raise UserError(f"--merge: no {args.name} study under {', '.join(missing)}")
@@ -1280,7 +1289,7 @@ def main(argv: list[str], studies: Mapping[str, Study] | None = None) -> int:
   print(markdown(data))
   print(f"report: {out}/{{{','.join(REPORT_FILES)}}}")
   if args.pack:
-    pack(study, tasks, out, args.pack, policies=args.pack_policies)
+    pack(study, tasks, out, args.pack, policies=args.pack_policies, whole=args.pack_whole)
   return 1 if FAILED in outcome.values() else 0
 
 

@@ -6,6 +6,7 @@ skipped, reported and packed in this process."""
 from __future__ import annotations
 
 import dataclasses
+import io
 import json
 import os
 import sys
@@ -630,6 +631,8 @@ def test_runs_of_other_seeds_under_other_roots_report_as_one_population(tmp_path
   assert f"--merge: no rep study under {tmp_path / 'c'}" in capsys.readouterr().err
   assert cli(run, [*argv, "--pack-policies"]) == 2
   assert "--pack-policies adds to a pack: give --pack OUT_DIR too" in capsys.readouterr().err
+  assert cli(run, [*argv, "--pack-whole"]) == 2
+  assert "--pack-whole adds to a pack: give --pack OUT_DIR too" in capsys.readouterr().err
 
 
 def test_the_header_names_each_device_once():
@@ -716,6 +719,26 @@ def test_a_tiny_study_end_to_end(tmp_path, capsys):
   assert {p: t for p, t in after.items() if "/report/" not in p} == before
   _check_report(tmp_path, source, moved)
   _check_pack(tmp_path / "pack", source)
+  _check_whole_pack(tmp_path, tasks)
+
+
+def _check_whole_pack(tmp_path, tasks) -> None:
+  """`--pack-whole`: the complete arms that are no source come with their full checkpoint
+  (optimiser states too, no transfer-only mark), and no policies archive."""
+  out = tmp_path / "pack-whole"
+  files = study.pack(TINY, tasks, str(tmp_path / "runs" / "tiny" / "report"), str(out),
+                     log=lambda _: None, policies=True, whole=True)
+  resume = sorted(f for f in files if os.path.basename(f).startswith("tiny-resume.tgz"))
+  assert resume and not [f for f in files if "policies" in f]  # two full checkpoints: 27 MB
+  with tarfile.open(fileobj=io.BytesIO(b"".join(open(f, "rb").read() for f in resume))) as tar:
+    names = tar.getnames()
+  assert {n.split("/")[1] for n in names} == {"moved", "scratch"}
+  assert "tiny/scratch/checkpoints/2" in names and "tiny/moved/checkpoints/2" in names
+  assert not [n for n in names if n.endswith("TRANSFER_ONLY") or n.endswith("/.lock")]
+  new = str(tmp_path / "whole-new")
+  assert study.unpack(resume, new, log=lambda _: None) == ["tiny/moved", "tiny/scratch"]
+  restored = checkpoint.latest_update(os.path.join(new, "tiny", "scratch", "checkpoints"))
+  assert restored == 2
 
 
 def _check_resume_pack(tmp_path, tasks, opts: Options) -> None:
