@@ -96,9 +96,10 @@ kept at 40), the LL's discount halved across a subgoal boundary, its guiding rew
 step's progress, and the HL's entropy bonus falling from 0.05 to 0.001 (the "soft" settings of
 docs/design.md). On the GPU's full arena, seeds 0-4, these ball sources passed 90% held-out
 success on 4 of 5 by 16.4M env steps, where the constant-discount settings (the dataclass
-defaults, which the ant keeps) passed 50% on none of 5 in 12M and on 2 of 3 in 24M; only their
-HLs transfer: frozen over a fresh ant LL they beat the ant from scratch on 2 of 5 seeds
-(results/ball-to-ant-5-seeds-gpu-2026-12-24, results/fig4-damaged-ball-gpu-h200-2026-12-24)."""
+defaults, which the ant keeps) passed 50% on none of 5 in 12M and on 2 of 3 in 24M; and only
+these sources' HLs have helped the ant: frozen over a fresh ant LL they beat the ant from
+scratch on 2 of 5 seeds, finetuned on 3 of 5 (results/ball-to-ant-5-seeds-gpu-2026-12-24,
+results/fig4-damaged-ball-gpu-h200-2026-12-24). A `--k` given alone keeps 2 blocks a rollout."""
 
 
 def given(argv: list[str], flag: str) -> bool:
