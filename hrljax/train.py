@@ -10,6 +10,7 @@ dataclass defaults, each unless its flag is given.
 from __future__ import annotations
 
 import dataclasses
+import os
 import sys
 from typing import Annotated
 
@@ -18,7 +19,7 @@ import tyro
 
 from hrljax.envs import ARENAS, ArenaName, get_walker, make_config
 from hrljax.hrl.config import TrainConfig
-from hrljax.run import cache, devices, loop, rundir
+from hrljax.run import cache, configio, devices, loop, rundir
 from hrljax.run.devices import SHARD_ENVS, Shard
 from hrljax.run.errors import ArgumentParser, UserError, cli, parse_flags
 
@@ -154,11 +155,45 @@ def parse(argv: list[str], defaults: TrainConfig, prog: str = "hrljax.train") ->
   return dataclasses.replace(args, config=cfg)
 
 
+def _flag_value(value) -> str:
+  return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def check_earlier_defaults(run_dir: str, cfg: TrainConfig) -> None:
+  """Refuses, with the flags that resume it, a run in `run_dir` that differs from `cfg` only in
+  settings `SOFT_HRL` gives (a ball run from before they were its defaults, resumed without
+  flags); any other difference is left to `rundir.check_run_dir`.
+
+  Raises:
+    UserError: naming the run's own values of those settings as flags.
+  """
+  if not os.path.isfile(os.path.join(run_dir, rundir.CONFIG_FILE)):
+    return
+  old = rundir.load_config(run_dir)
+  diff = configio.differences(old, cfg, ignore=rundir.RESUMABLE_CHANGES)
+  soft = {field: flags[0] for flags, field, _ in SOFT_HRL}
+  if not diff or not set(diff) <= set(soft):
+    return
+  flags = " ".join(f"{soft[f]} {_flag_value(_field(old, f))}" for f in soft if f in diff)
+  raise UserError(f"{run_dir} holds a run with other {', '.join(diff)} (a ball's settings "
+                  f"before 2026-12-24, when hrljax.train.SOFT_HRL became its defaults?): give "
+                  f"its own, {flags} (make train ARGS=\"...\"), to resume it, or a new RUN=")
+
+
+def _field(cfg, field: str):
+  """The value of a dotted field ('hl.entropy_cost') of `cfg`."""
+  for name in field.split("."):
+    cfg = getattr(cfg, name)
+  return cfg
+
+
 def main(argv: list[str]) -> int:
   devices.initialize()
   cache.enable()
   args = parse_train(argv)
   cfg = args.config
+  if args.run is not None:
+    check_earlier_defaults(args.run, cfg)
   cfg.validate()  # before the placement reads its sizes
   placement = devices.placement(args.devices, cfg.num_envs, cfg.population_size, args.shard)
   if args.run is None and jax.process_count() > 1:

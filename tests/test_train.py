@@ -1,9 +1,14 @@
 """`hrljax.train`'s command line: the machine's defaults, then the body's (`SOFT_HRL`)."""
 
+import dataclasses
+import os
+
 import pytest
 
 from hrljax import train
 from hrljax.hrl.config import TrainConfig
+from hrljax.run import configio, rundir
+from hrljax.run.errors import cli
 
 SOFT = {"k": 20, "blocks_per_rollout": 2, "guide_form": "progress", "ll_discount_mode": "block",
         "ll_boundary_discount": 0.5, "hl.entropy_cost": 0.05, "hl.entropy_cost_final": 0.001}
@@ -61,3 +66,25 @@ def test_given_reads_both_spellings_and_values():
   assert train.given(["--hl.entropy_cost", "1"], "--hl.entropy-cost")
   assert train.given(["--k=5"], "--k")
   assert not train.given(["--k-other", "5", "k"], "--k")
+
+
+def test_a_ball_run_of_the_earlier_defaults_is_refused_with_the_flags_that_resume_it(
+    tmp_path, capsys):
+  """A run dir of the constant settings (a ball run before `SOFT_HRL`), resumed without flags:
+  one line naming its own values as flags; with them the config is the run's own. A run that
+  differs in anything else is left to `rundir.check_run_dir`'s message."""
+  from experiments.studies import CONSTANT as FLAGS
+  run = tmp_path / "old-ball"
+  run.mkdir()
+  old = train.parse_train(list(FLAGS), gpu=False).config
+  configio.save(old, str(run / rundir.CONFIG_FILE))
+  assert cli(train.main, ["--run", str(run)]) == 2
+  (line,) = capsys.readouterr().err.strip().splitlines()
+  flags = ("--k 10 --blocks-per-rollout 4 --guide-form average --ll-discount-mode constant "
+           "--ll-boundary-discount 0 --hl.entropy-cost 0.01 --hl.entropy-cost-final None")
+  assert line.startswith(f"error: {run} holds a run with other ") and f"its own, {flags} (" in line
+  again = train.parse_train(["--run", str(run), *flags.split()], gpu=False).config
+  assert configio.differences(old, again) == []
+  train.check_earlier_defaults(str(run), again)
+  train.check_earlier_defaults(str(run), dataclasses.replace(again, num_envs=8, k=20))
+  assert sorted(os.listdir(run)) == [rundir.CONFIG_FILE]
