@@ -103,6 +103,12 @@ scratch on 2 of 5 seeds, finetuned on 3 of 5 (results/ball-to-ant-5-seeds-gpu-20
 results/fig4-damaged-ball-gpu-h200-2026-12-24). A `--k` given alone keeps 2 blocks a rollout."""
 
 
+def flags_text(pairs) -> str:
+  """(flag, value) pairs as a command line's words: '--ll-fall-reward -1 --k 10 ...'."""
+  return " ".join(f"{flag} {value:g}" if isinstance(value, float) else f"{flag} {value}"
+                  for flag, value in pairs)
+
+
 def given(argv: list[str], flag: str) -> bool:
   """Whether `flag` (e.g. '--hl.entropy-cost') is on the command line, as '--a-b', '--a_b' or
   with '=value'."""
@@ -155,10 +161,6 @@ def parse(argv: list[str], defaults: TrainConfig, prog: str = "hrljax.train") ->
   return dataclasses.replace(args, config=cfg)
 
 
-def _flag_value(value) -> str:
-  return f"{value:g}" if isinstance(value, float) else str(value)
-
-
 def check_earlier_defaults(run_dir: str, cfg: TrainConfig) -> None:
   """Refuses, with the flags that resume it, a run in `run_dir` that differs from `cfg` only in
   settings `SOFT_HRL` gives (a ball run from before they were its defaults, resumed without
@@ -174,7 +176,7 @@ def check_earlier_defaults(run_dir: str, cfg: TrainConfig) -> None:
   soft = {field: flags[0] for flags, field, _ in SOFT_HRL}
   if not diff or not set(diff) <= set(soft):
     return
-  flags = " ".join(f"{soft[f]} {_flag_value(_field(old, f))}" for f in soft if f in diff)
+  flags = flags_text((soft[f], _field(old, f)) for f in soft if f in diff)
   raise UserError(f"{run_dir} holds a run with other {', '.join(diff)} (a ball's settings "
                   f"before 2026-12-24, when hrljax.train.SOFT_HRL became its defaults?): give "
                   f"its own, {flags} (make train ARGS=\"...\"), to resume it, or a new RUN=")

@@ -27,7 +27,7 @@ from hrljax.hrl import population
 from hrljax.run import cache, configio, loop, rundir
 from hrljax.run.errors import ArgumentParser, UserError, cli
 from hrljax.run.source import HLMode, LLMode, Source
-from hrljax.train import given, parse
+from hrljax.train import flags_text, given, parse
 
 HL_MODES: tuple[str, ...] = typing.get_args(HLMode)
 LL_MODES: tuple[str, ...] = typing.get_args(LLMode)
@@ -43,12 +43,6 @@ guiding reward (the default LL's), and -1 on a fall (about eight blocks' guiding
 on 2 of 3 seeds where the ant from scratch never got there in 80M env steps
 (results/ball-to-ant-gpu-h100-2026-12-23); with the source's block discount the ant LLs leapt
 and flipped (results/transfer-ant-ll-gpu-h200-2026-12-22)."""
-
-
-def _flags_text(pairs) -> str:
-  """(flag, value) pairs as a command line's words: '--ll-fall-reward -1 ...'."""
-  return " ".join(f"{flag} {value:g}" if isinstance(value, float) else f"{flag} {value}"
-                  for flag, value in pairs)
 
 
 MUST_MATCH = ("env", "k", "net.conv_features", "net.conv_patches", "net.hl_hidden")
@@ -101,7 +95,7 @@ Transfers the HL trained on SRC to DST and trains DST's LL from guiding rewards 
 The remaining flags are those of `python -m hrljax.train --help`; they default to the source
 run's values (seed, total steps, num envs, PPO settings ...), except that a fresh LL on a body
 that can fall from one that cannot (ball -> ant) takes
-""" + _flags_text((flag, value) for flag, _, value in FALLING_LL) + "\nunless given."
+""" + flags_text((flag, value) for flag, _, value in FALLING_LL) + "\nunless given."
 
 
 def _check_body(name: str, what: str) -> None:
@@ -196,8 +190,8 @@ def notes(src: TrainConfig, dst: TrainConfig, ll_mode: str, argv: list[str]) -> 
                if not given(argv, flag) and getattr(src, field) != value]
     if not changed:
       return []
-    now = _flags_text((flag, value) for flag, _, value in changed)
-    was = _flags_text((flag, old) for flag, old, _ in changed)
+    now = flags_text((flag, value) for flag, _, value in changed)
+    was = flags_text((flag, old) for flag, old, _ in changed)
     return [f"note: the {dst.body} can fall and the {src.body} could not: its fresh LL takes "
             f"{now} (results/ball-to-ant-gpu-h100-2026-12-23); give {was} to keep the "
             f"source's"]
