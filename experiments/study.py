@@ -633,12 +633,14 @@ def arm_report(task: Task) -> dict:
 
 def merge_reports(reports: list[dict], arm: str) -> dict:
   """One arm's reports (`arm_report`) from runs of other seeds (`--merge`) as one population:
-  its members by seed, statistics and bands over all of them; complete when every run is.
+  its members by seed, statistics and bands over all of them; complete when every run is (a
+  root without a run of the arm adds nothing: the arm's other seeds ran only elsewhere).
 
   Raises:
     UserError: when two of the runs hold the same seed, or their bodies or agents differ.
   """
-  statuses = {r["status"] for r in reports}
+  started = [r for r in reports if r["status"] != NOT_STARTED] or reports
+  statuses = {r["status"] for r in started}
   out = {k: reports[0][k] for k in ("entry", "source", "target_steps")}
   out["status"] = statuses.pop() if len(statuses) == 1 else INCOMPLETE
   found = [r for r in reports if "members" in r]

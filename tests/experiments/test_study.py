@@ -635,6 +635,20 @@ def test_runs_of_other_seeds_under_other_roots_report_as_one_population(tmp_path
   assert "--pack-whole adds to a pack: give --pack OUT_DIR too" in capsys.readouterr().err
 
 
+def test_an_arm_that_ran_under_one_root_only_keeps_its_status(tmp_path):
+  """A merged root without a run of an arm (its seeds ran under the other root alone) leaves
+  the arm's status as its runs have it: complete, not incomplete."""
+  first, second = str(tmp_path / "a"), str(tmp_path / "b")
+  _fake_run(os.path.join(first, "rep"), "source", "ball", (0, 1), [(0, 1, 1, 1)] * 2)
+  _fake_run(os.path.join(second, "rep"), "source", "ball", (2,), [(0, 0, 1, 1)])
+  _fake_run(os.path.join(second, "rep"), "scratch", "damaged-ball", (2,), [(0, 0, 0, 0)])
+  _, data = _merged(first, second, tmp_path / "out")
+  assert data["arms"]["source"]["status"] == "complete"
+  assert data["arms"]["scratch"]["status"] == "complete"
+  assert data["arms"]["scratch"]["seeds"] == [2]
+  assert data["arms"]["late"]["status"] == "not started"
+
+
 def test_the_header_names_each_device_once():
   """A merged arm's devices come joined (H100 seeds 0-2 and H200 seeds 3-4 of one scratch arm);
   the header names each card once."""
