@@ -176,17 +176,10 @@ def check_earlier_defaults(run_dir: str, cfg: TrainConfig) -> None:
   soft = {field: flags[0] for flags, field, _ in SOFT_HRL}
   if not diff or not set(diff) <= set(soft):
     return
-  flags = flags_text((soft[f], _field(old, f)) for f in soft if f in diff)
+  flags = flags_text((soft[f], configio.field(old, f)) for f in soft if f in diff)
   raise UserError(f"{run_dir} holds a run with other {', '.join(diff)} (a ball's settings "
                   f"before 2026-12-24, when hrljax.train.SOFT_HRL became its defaults?): give "
                   f"its own, {flags} (make train ARGS=\"...\"), to resume it, or a new RUN=")
-
-
-def _field(cfg, field: str):
-  """The value of a dotted field ('hl.entropy_cost') of `cfg`."""
-  for name in field.split("."):
-    cfg = getattr(cfg, name)
-  return cfg
 
 
 def main(argv: list[str]) -> int:

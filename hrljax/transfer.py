@@ -50,17 +50,11 @@ MUST_MATCH = ("env", "k", "net.conv_features", "net.conv_patches", "net.hl_hidde
 (the HL's inputs and the task), the subgoal period, and the HL network's shape."""
 
 
-def _get(cfg, dotted: str):
-  for part in dotted.split("."):
-    cfg = getattr(cfg, part)
-  return cfg
-
-
 def incompatible(src: TrainConfig, dst: TrainConfig) -> list[str]:
   """The `MUST_MATCH` fields (dotted, down to single env fields) that differ."""
   out = []
   for name in MUST_MATCH:
-    a, b = _get(src, name), _get(dst, name)
+    a, b = configio.field(src, name), configio.field(dst, name)
     if dataclasses.is_dataclass(a):
       out += [f"{name}.{d}" for d in configio.differences(a, b)]
     elif a != b:

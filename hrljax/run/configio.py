@@ -120,6 +120,14 @@ def load_valid(cls: type, path: str) -> Any:
   return cfg
 
 
+def field(cfg: Any, dotted: str) -> Any:
+  """The value of a dotted field of a config, e.g. 'hl.entropy_cost' or 'env.arena.n_walls'
+  (the names `differences` returns)."""
+  for name in dotted.split("."):
+    cfg = getattr(cfg, name)
+  return cfg
+
+
 def differences(a: Any, b: Any, ignore: tuple[str, ...] = ()) -> list[str]:
   """Dotted names of the fields whose values differ between two configs of one class,
   e.g. ['env.arena.n_walls', 'seed']; `ignore` names top-level fields to skip."""
