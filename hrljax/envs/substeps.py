@@ -63,12 +63,14 @@ class Substeps:
     self.n = n
 
   def _put(self, m: mujoco.MjModel) -> mjx.Model:
-    """`m` on the device in this `impl`; Warp's warning that the solver used all its
-    iterations is turned off (ours runs one Newton iteration by design)."""
+    """`m` on the device in this `impl`; Warp's warnings that the solver or its line search used
+    all their iterations are turned off (ours run 1 Newton and 4 line-search iterations by
+    design; on a GPU the Ant printed the line-search one 14,559 times in one bench process)."""
     model = mjx.put_model(m, impl=self.impl, device=self._device)
     if self.impl == "warp":
       from mujoco.mjx.third_party.mujoco_warp import OverflowType  # pylint: disable=g-import-not-at-top
-      flags = model.opt._impl.warn_overflow & ~OverflowType.ITERATIONS  # pylint: disable=protected-access
+      quiet = OverflowType.ITERATIONS | OverflowType.LS_ITERATIONS
+      flags = model.opt._impl.warn_overflow & ~quiet  # pylint: disable=protected-access
       model = model.tree_replace({"opt._impl.warn_overflow": int(flags)})
     return model
 

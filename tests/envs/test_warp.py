@@ -73,6 +73,18 @@ def test_ball_on_warp_follows_mjx_jax(name):
   assert qpos.max() < 1e-5 and qvel.max() < 2e-4 and rays.max() < 5e-4, (qpos, qvel, rays)
 
 
+def test_warp_warns_of_overflows_but_not_of_the_solvers_iteration_limits():
+  """Warp's per-step prints that the solver (1 Newton iteration) and its line search (4) used
+  every iteration they have are off, in both models a substep uses; its overflow warnings
+  (contacts past the pool, say) stay on."""
+  from mujoco.mjx.third_party.mujoco_warp import OverflowType  # pylint: disable=g-import-not-at-top
+  env = _env("ant", "warp")
+  for model in (env.substeps.model, env.substeps.quiet):
+    flags = OverflowType(int(model.opt._impl.warn_overflow))  # pylint: disable=protected-access
+    assert not flags & (OverflowType.ITERATIONS | OverflowType.LS_ITERATIONS), flags
+    assert flags & OverflowType.BROADPHASE and flags & OverflowType.NARROWPHASE, flags
+
+
 @pytest.mark.slow
 def test_damaged_ball_on_warp_has_inverted_gears():
   """The Warp model carries the damaged ball's inverted gears, and the same actions drive the
