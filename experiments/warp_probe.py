@@ -3,12 +3,14 @@ MJX-JAX: a table of what works and what fails (docs/warp.md has this machine's).
 
     python -m experiments.warp_probe [--bodies ball ant] [--num-envs 8] [--steps 20] [--reps 3]
 
-For each body: `mjx.step`'s kinematics stages on Warp data; a Warp data made for one env and
-vmapped over `num_envs` (the contact pool is shared); then the env on `physics='warp'` with
-`batch_size=num_envs`: `reset`, `physics_step` and `step` (rays, minimap, auto-reset) under
-`jit`, `vmap` and `lax.scan`, the largest differences from the 'jax' env after `steps` control
-steps of the same random actions from the same starts, and the median time of each after
-warm-up. Every stage is caught and reported; the script exits 0. Needs warp-lang.
+For each body: first the env on `physics='warp'` with `batch_size=num_envs`: `reset`,
+`physics_step` and `step` (rays, minimap, auto-reset) under `jit`, `vmap` and `lax.scan`, the
+largest differences from the 'jax' env after `steps` control steps of the same random actions
+from the same starts, and the median time of each after warm-up (first, so that a call with a
+short limit gets the gaps: on a GPU with an empty Warp kernel cache the first compile took 50 s);
+then `mjx.step`'s kinematics stages on Warp data, and a Warp data made for one env and vmapped
+over 64 (the contact pool is shared). Every stage is caught and reported; the script exits 0.
+Needs warp-lang.
 """
 
 from __future__ import annotations
@@ -145,9 +147,9 @@ def main(argv: list[str]) -> int:
   for body in args.bodies:
     env = CorridorEnv(make_config("short", physics="warp"), get_walker(body),
                       batch_size=args.num_envs)
+    _env_stages(table, body, args.num_envs, args.steps, args.reps)
     _mjx_stages(table, body, env, args.num_envs)
     _shared_pool(table, body, env, 64, args.steps)
-    _env_stages(table, body, args.num_envs, args.steps, args.reps)
   failed = sum(not ok for *_, ok, _ in table.rows)
   print(f"\n{len(table.rows) - failed} ok, {failed} failing")
   return 0
