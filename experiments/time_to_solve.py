@@ -14,8 +14,9 @@ this process's clock, watching the run's metrics file as it grows:
    `hrljax.run.aot`), those compiles' seconds (`compile` of summary.json), the first update's
    seconds, and the seconds and env steps to the solving evaluation.
 2. **warm**: the same config in a new run directory, the cache (JAX's and the lowered modules
-   of `hrljax.run.aot`) now filled by the cold run; stopped after its first update. The same
-   timings: what a second run of one config pays to start.
+   of `hrljax.run.aot`) now filled by the cold run; run and stopped the same way. The same
+   timings: what a second run of one config pays to start and to solve (on one H200 the ball
+   solved in 105.1 s cold and 49.8 s warm: results/time-to-solve-h200-2026-12-24).
 
 The report (`--out`, default `ROOT/report.json`) holds both and the device. Nothing under an
 existing ROOT is touched: ROOT must not exist yet.
@@ -123,27 +124,26 @@ def measure(root: str, flags: list[str], threshold: float, limit_s: float,
   # The members each evaluation has: from the run's config, written before any metrics record.
   size = functools.cache(lambda: rundir.load_config(cold_dir).population_size)
   solved = lambda rs: solved_at(rs, threshold, size()) if rs else None
-  cold = watch([*train, "--run", cold_dir], cold_dir, env, limit_s,
-               lambda rs: solved(rs) is not None)
-  warm = watch([*train, "--run", warm_dir], warm_dir, env, limit_s,
-               lambda rs: any(r["kind"] == "train" for r in rs))
+  phases = {name: watch([*train, "--run", run_dir], run_dir, env, limit_s,
+                        lambda rs: solved(rs) is not None)
+            for name, run_dir in (("cold", cold_dir), ("warm", warm_dir))}
+  cold, warm = phases["cold"], phases["warm"]
   for name, phase in (("cold", cold), ("warm", warm)):
     if phase["exit"] != 0:
       raise UserError(f"the {name} run {os.path.join(root, name)} failed (exit status "
                       f"{phase['exit']})")
-  found = solved(cold["records"])
-  cold_summary, warm_summary = (rundir.read_summary(d) or {} for d in (cold_dir, warm_dir))
-  return {"flags": flags, "threshold": threshold, "limit_s": limit_s,
-          "device": cold_summary.get("device"),
-          "cold": {"first_eval_s": cold["first_eval_s"],
-                   "compile_s": _compile_seconds(cold_summary),
-                   "first_update_s": cold_summary.get("first_update_seconds"),
-                   "solve_s": cold["stopped_s"] if found else None, "solved": found,
-                   "last_eval_success": (last_success(cold["records"], size())
-                                         if cold["records"] else None)},
-          "warm": {"first_eval_s": warm["first_eval_s"],
-                   "compile_s": _compile_seconds(warm_summary),
-                   "first_update_s": warm_summary.get("first_update_seconds")}}
+  report = {"flags": flags, "threshold": threshold, "limit_s": limit_s,
+            "device": (rundir.read_summary(cold_dir) or {}).get("device")}
+  for name, run_dir in (("cold", cold_dir), ("warm", warm_dir)):
+    phase, summary = phases[name], rundir.read_summary(run_dir) or {}
+    found = solved(phase["records"])
+    report[name] = {"first_eval_s": phase["first_eval_s"],
+                    "compile_s": _compile_seconds(summary),
+                    "first_update_s": summary.get("first_update_seconds"),
+                    "solve_s": phase["stopped_s"] if found else None, "solved": found,
+                    "last_eval_success": (last_success(phase["records"], size())
+                                          if phase["records"] else None)}
+  return report
 
 
 def _compile_seconds(summary: dict) -> float | None:
@@ -155,19 +155,23 @@ def _seconds(x: float | None) -> str:
   return "-" if x is None else f"{x:.1f} s"
 
 
+def _reach(report: dict, phase: dict) -> str:
+  """How the phase's run came to the threshold, or that it did not."""
+  goal, solved = f"held-out success >= {report['threshold']:.0%}", phase["solved"]
+  if solved:
+    return (f"{goal} after {_seconds(phase['solve_s'])} ({solved['env_steps']:,} env steps, "
+            f"update {solved['update']}, {solved['success']:.0%})")
+  return (f"{goal} not reached in {report['limit_s']:.0f} s (last evaluation "
+          f"{phase['last_eval_success']})")
+
+
 def describe(report: dict) -> list[str]:
-  """The report in lines."""
-  cold, warm, solved = report["cold"], report["warm"], report["cold"]["solved"]
-  goal = f"held-out success >= {report['threshold']:.0%}"
-  reach = (f"{goal} after {_seconds(cold['solve_s'])} ({solved['env_steps']:,} env steps, "
-           f"update {solved['update']}, {solved['success']:.0%})" if solved else
-           f"{goal} not reached in {report['limit_s']:.0f} s (last evaluation "
-           f"{cold['last_eval_success']})")
-  return [f"{report['device']}: {reach}",
-          *(f"{name} cache: first evaluation {_seconds(phase['first_eval_s'])} (compiles "
-            f"{_seconds(phase['compile_s'])}), first update "
-            f"{_seconds(phase['first_update_s'])}"
-            for name, phase in (("cold", cold), ("warm", warm)))]
+  """The report in lines: the device, then per phase its reach and start-up."""
+  return [f"{report['device']}:",
+          *(f"{name} cache: {_reach(report, report[name])}; first evaluation "
+            f"{_seconds(report[name]['first_eval_s'])} (compiles "
+            f"{_seconds(report[name]['compile_s'])}), first update "
+            f"{_seconds(report[name]['first_update_s'])}" for name in ("cold", "warm"))]
 
 
 def main(argv: list[str]) -> int:
@@ -178,7 +182,7 @@ def main(argv: list[str]) -> int:
   p.add_argument("--threshold", type=float, default=0.9,
                  help="held-out success that counts as solved (default 0.9)")
   p.add_argument("--limit-s", type=float, default=540.0,
-                 help="seconds the cold run may take before it is stopped (default 540)")
+                 help="seconds each of the two runs may take before it is stopped (default 540)")
   p.add_argument("--out", default=None, help="the JSON report (default ROOT/report.json)")
   args, flags = p.parse_args(argv[:split]), argv[split + 1:]
   if "--run" in flags:

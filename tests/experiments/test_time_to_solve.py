@@ -122,9 +122,9 @@ with open(os.path.join(run, "metrics.jsonl"), "a") as f:
 
 
 def test_both_phases_share_one_fresh_cache_and_stop_when_done(tmp_path, capsys):
-  """`measure` with a stand-in for `hrljax.train` (a cache file marks a warm start): the cold
-  run stops at the first evaluation whose members' mean (two, by the run's config) reaches the
-  threshold, the warm one after its first update; each reads its own summary."""
+  """`measure` with a stand-in for `hrljax.train` (a cache file marks a warm start): each run
+  stops at the first evaluation whose members' mean (two, by the run's config) reaches the
+  threshold, and reads its own summary."""
   script = tmp_path / "fake_train.py"
   script.write_text(FAKE_TRAIN)
   root = str(tmp_path / "tts")
@@ -132,12 +132,13 @@ def test_both_phases_share_one_fresh_cache_and_stop_when_done(tmp_path, capsys):
   cold, warm = report["cold"], report["warm"]
   assert cold["solved"] == {"update": 2, "env_steps": 20, "success": 0.5}
   assert 0 < cold["first_eval_s"] <= cold["solve_s"] < 30 and cold["compile_s"] == 30.0
+  assert warm["solved"] == cold["solved"] and 0 < warm["first_eval_s"] <= warm["solve_s"] < 30
   assert warm["compile_s"] == 2.0 and warm["first_update_s"] == 0.5
   assert report["device"] == "fake"
   assert os.listdir(os.path.join(root, "cache")) == ["entry"]
   assert len(metrics.read(os.path.join(root, "warm"))) < 3 * 10
   lines = time_to_solve.describe(report)
-  assert lines[0].startswith("fake: held-out success >= 50% after ")
-  assert "(20 env steps, update 2, 50%)" in lines[0]
-  assert "(compiles 30.0 s), first update 0.5 s" in lines[1] and lines[1].startswith("cold")
-  assert "(compiles 2.0 s)" in lines[2] and lines[2].startswith("warm")
+  assert lines[0] == "fake:"
+  for line, name, compile_s in ((lines[1], "cold", "30.0"), (lines[2], "warm", "2.0")):
+    assert line.startswith(f"{name} cache: held-out success >= 50% after "), line
+    assert "(20 env steps, update 2, 50%)" in line and f"(compiles {compile_s} s)" in line, line
