@@ -124,18 +124,17 @@ def measure(root: str, flags: list[str], threshold: float, limit_s: float,
   # The members each evaluation has: from the run's config, written before any metrics record.
   size = functools.cache(lambda: rundir.load_config(cold_dir).population_size)
   solved = lambda rs: solved_at(rs, threshold, size()) if rs else None
+  dirs = {"cold": cold_dir, "warm": warm_dir}
   phases = {name: watch([*train, "--run", run_dir], run_dir, env, limit_s,
                         lambda rs: solved(rs) is not None)
-            for name, run_dir in (("cold", cold_dir), ("warm", warm_dir))}
-  cold, warm = phases["cold"], phases["warm"]
-  for name, phase in (("cold", cold), ("warm", warm)):
+            for name, run_dir in dirs.items()}
+  for name, phase in phases.items():
     if phase["exit"] != 0:
-      raise UserError(f"the {name} run {os.path.join(root, name)} failed (exit status "
-                      f"{phase['exit']})")
+      raise UserError(f"the {name} run {dirs[name]} failed (exit status {phase['exit']})")
   report = {"flags": flags, "threshold": threshold, "limit_s": limit_s,
             "device": (rundir.read_summary(cold_dir) or {}).get("device")}
-  for name, run_dir in (("cold", cold_dir), ("warm", warm_dir)):
-    phase, summary = phases[name], rundir.read_summary(run_dir) or {}
+  for name, phase in phases.items():
+    summary = rundir.read_summary(dirs[name]) or {}
     found = solved(phase["records"])
     report[name] = {"first_eval_s": phase["first_eval_s"],
                     "compile_s": _compile_seconds(summary),

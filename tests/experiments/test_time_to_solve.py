@@ -141,4 +141,5 @@ def test_both_phases_share_one_fresh_cache_and_stop_when_done(tmp_path, capsys):
   assert lines[0] == "fake:"
   for line, name, compile_s in ((lines[1], "cold", "30.0"), (lines[2], "warm", "2.0")):
     assert line.startswith(f"{name} cache: held-out success >= 50% after "), line
-    assert "(20 env steps, update 2, 50%)" in line and f"(compiles {compile_s} s)" in line, line
+    assert "(20 env steps, update 2, 50%)" in line, line
+    assert f"(compiles {compile_s} s), first update 0.5 s" in line, line
