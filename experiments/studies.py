@@ -291,6 +291,15 @@ ANT_VIA_BALL = {"short": 3_000_000, "full": 100_000_000}
 member."""
 
 
+GOAL_BOOTSTRAP = ("--ll-goal", "bootstrap")
+"""The LL's return goes on where the episode ends at the goal. Under the default 'terminal',
+members 0 and 3 of the via-ball ant source fell from 91-93% held-out success at 57-66M to 12-72%
+and 36-95% while their falls stayed at 3-11% and their x reached at 45-47 m: the ants stopped short
+of the goal line (results/ant-source-via-ball-gpu-h200-2026-12-24)."""
+CONTINUED = {"short": 1_000_000, "full": 20_000_000}
+"""The via-ball ant source trained on with both levels finetuned."""
+
+
 def fig4_damaged_ant_via_ball() -> Study:
   """`fig4-damaged-ant` with an ant source that learns: the ant from scratch never passes 50% in
   80M (its HL settles on east, results/ball-to-ant-warmup-gpu-h200-2026-12-23), so the ant source
@@ -300,12 +309,22 @@ def fig4_damaged_ant_via_ball() -> Study:
   damaged, comparisons = _damaged_ants("source")
   arms = (_train("ball-source", "ball", SOFT_SOURCE, *SOFT_K20),
           _transfer("source", "ball-source", "ball", "ant", ANT_VIA_BALL, *FINETUNE_FRESH,
-                    *EPISODE_LL, *SOFT_K20_ANT), *damaged)
+                    *EPISODE_LL, *SOFT_K20_ANT), *damaged,
+          *(_transfer(f"continued{suffix}", "source", "ant", "ant", CONTINUED, "--hl",
+                      "finetune", "--ll", "finetune", *flags)
+            for suffix, flags in (("", ()), ("-goal-bootstrap", GOAL_BOOTSTRAP))),
+          _transfer("source-goal-bootstrap", "ball-source", "ball", "ant", ANT_VIA_BALL,
+                    *FINETUNE_FRESH, *EPISODE_LL, *SOFT_K20_ANT, *GOAL_BOOTSTRAP))
   return Study("fig4-damaged-ant-via-ball",
                "Figure 4 (middle) with an ant source that learns: the soft ball source's HL "
                "finetuned over a fresh ant LL is the ant source; its HL moved to ants with "
                "legs welded (3, 2, 1 left), frozen or finetuned, each with a fresh LL, against "
-               "each body from scratch.", arms, tuple(comparisons), EVAL_25)
+               "each body from scratch. Then whether the ant LL stops short of the goal line "
+               "because its return ends there: the source trained on for 20M env steps "
+               "with its LL's return going on at the goal or not, and the source made again "
+               "with it going on.", arms,
+               (*comparisons, Comparison("continued-goal-bootstrap", "continued"),
+                Comparison("source-goal-bootstrap", "source")), EVAL_25)
 
 
 HL_SOURCES = (("source", ()), ("source-progress", PROGRESS), ("source-explore", EXPLORE),

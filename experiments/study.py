@@ -1120,9 +1120,29 @@ def _archives(paths: Iterable[str]) -> dict[str, list[str]]:
   return dict(sorted(groups.items(), key=lambda kv: kv[0].endswith("-runs.tgz")))
 
 
+def _newest_checkpoint(names: Iterable[str]) -> str:
+  """' (checkpoint U)' for the largest update U among the checkpoint folders of a run's
+  `names` (paths relative to the run), '' where it has none."""
+  updates = [int(n.split("/")[1]) for n in names
+             if n.startswith(CHECKPOINT_DIR + "/") and n.split("/")[1].isdigit()]
+  return f" (checkpoint {max(updates)})" if updates else ""
+
+
+def _runs_here(root: str, runs: Iterable[str]) -> str:
+  """Each run of `runs` with its newest checkpoint as `root` holds it."""
+  def names(run: str) -> list[str]:
+    folder = os.path.join(root, run, CHECKPOINT_DIR)
+    return [f"{CHECKPOINT_DIR}/{u}" for u in os.listdir(folder)] if os.path.isdir(folder) else []
+  return ", ".join(run + _newest_checkpoint(names(run)) for run in runs)
+
+
 def unpack(paths: Iterable[str], root: str, log: Callable[[str], None] = print) -> list[str]:
   """Extracts packed archives (or their parts) under `root`, leaving out every run whose
-  directory is already there; returns the runs extracted (`NAME/<arm>`)."""
+  directory is already there; returns the runs extracted (`NAME/<arm>`).
+
+  The log names each run with its newest checkpoint, the archive's for a run extracted and the
+  one under `root` for a run kept, so that an archive older than the runs it restores (or than
+  those already there) shows in the call's first lines."""
   restored = []
   for name, parts in _archives(paths).items():
     try:
@@ -1131,12 +1151,19 @@ def unpack(paths: Iterable[str], root: str, log: Callable[[str], None] = print) 
       members = tar.getmembers()
     except (OSError, tarfile.TarError, EOFError) as e:
       raise UserError(f"cannot read the archive {name}: {e}") from e
+    by_run: dict[str, list[str]] = {}
+    for m in members:
+      parts = m.name.split("/", 2)
+      if len(parts) > 1:
+        by_run.setdefault("/".join(parts[:2]), []).append(parts[2] if len(parts) > 2 else "")
     with tar:
-      runs = sorted({"/".join(m.name.split("/")[:2]) for m in members if m.name.count("/")})
-      new = [r for r in runs if not os.path.exists(os.path.join(root, r))]
+      new = [r for r in sorted(by_run) if not os.path.exists(os.path.join(root, r))]
       tar.extractall(root, members=[m for m in members
                                     if "/".join(m.name.split("/")[:2]) in new], filter="data")
-    log(f"unpacked {name}: {', '.join(new) or 'nothing new'} into {root}")
+    kept = [r for r in sorted(by_run) if r not in new]
+    extracted = ", ".join(r + _newest_checkpoint(by_run[r]) for r in new) or "nothing new"
+    log(f"unpacked {name}: {extracted} into {root}"
+        + (f"; kept what was there: {_runs_here(root, kept)}" if kept else ""))
     restored += new
   return restored
 

@@ -35,6 +35,13 @@ LLDiscountMode = Literal["constant", "block"]
 """'constant': the LL's discount runs over the whole episode (one ongoing task); 'block':
 gamma = 0 at each subgoal boundary (every subgoal an independent task)."""
 
+LLGoal = Literal["terminal", "bootstrap"]
+"""What the LL's targets make of an episode that ends at the goal: 'terminal' ends its return
+there, as at a fall; 'bootstrap' carries on from the value of the last observation, as at the
+time limit. The LL's own task, following subgoals, does not end at the goal line; ended there,
+its return loses every later guiding reward, which an LL with the discount over the whole
+episode learns to keep by stopping short of the line."""
+
 LLReward = Literal["guide", "task"]
 """What the LL (or a flat policy) is trained on: the guiding reward or the task reward."""
 
@@ -186,6 +193,7 @@ class TrainConfig:
     ll_boundary_discount: in 'block' mode, the factor on the LL's gamma across a subgoal
       boundary (the paper's time-varying discount): 0 cuts, 1 is 'constant', between them a
       soft cut under which what follows the block still counts a little.
+    ll_goal: what the LL's targets make of an episode ending at the goal (`LLGoal`).
     ll_fall_reward: added to the LL's reward on a step that ends its episode without success
       (the ant falls; the ball never does); negative: falling costs the LL, which the cut
       discount of 'block' mode otherwise makes free after the block.
@@ -215,6 +223,7 @@ class TrainConfig:
   guide_form: GuideForm = "average"
   ll_discount_mode: LLDiscountMode = "constant"
   ll_boundary_discount: float = 0.0
+  ll_goal: LLGoal = "terminal"
   ll_fall_reward: float = 0.0
   freeze_hl: bool = False
   freeze_ll: bool = False
@@ -287,6 +296,10 @@ class TrainConfig:
     if self.ll_boundary_discount and self.ll_discount_mode != "block":
       raise ValueError(f"ll_boundary_discount={self.ll_boundary_discount:g} acts in "
                        f"ll_discount_mode 'block' only (got {self.ll_discount_mode!r})")
+    if self.ll_goal == "bootstrap" and self.agent_spec.ll_reward != "guide":
+      raise ValueError(f"ll_goal 'bootstrap' is for an LL trained on the guiding reward; the "
+                       f"{self.agent!r} agent's is trained on the task reward, whose task ends "
+                       f"at the goal")
     if self.hl_warmup_steps < 0:
       raise ValueError(f"hl_warmup_steps must be >= 0, got {self.hl_warmup_steps}")
     for name in ("num_envs", "k", "blocks_per_rollout", "total_steps", "eval_envs",

@@ -4,8 +4,10 @@ LL: one sample per LL step, rewarded by the guiding reward (or the task reward f
 `hrl-noguide` and flat agents) plus an optional reward on falling (an episode that terminates
 without reaching the goal), discounted every step by gamma^L; in 'block' mode the discount
 across every subgoal boundary is gamma^L times a boundary factor (0: cut). HL: one sample per
-block, rewarded by the block's summed task reward and discounted once per block by gamma^H. Both bootstrap on truncation (from the final
-observation's value) and never on termination.
+block, rewarded by the block's summed task reward and discounted once per block by gamma^H.
+Both bootstrap on truncation (from the final observation's value) and never on termination;
+the LL, with `goal='bootstrap'`, also where the episode ends at the goal (its own task,
+following subgoals, goes on).
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ import jax
 import jax.numpy as jnp
 
 from hrljax.hrl import losses
-from hrljax.hrl.config import PPOConfig
+from hrljax.hrl.config import LLGoal, PPOConfig
 from hrljax.hrl.rollout import Block
 
 
@@ -34,7 +36,8 @@ def ll_rewards(blocks: Block, reward: str) -> jax.Array:
 
 def ll_targets(blocks: Block, bootstrap: jax.Array, ppo: PPOConfig, reward: str,
                discount_mode: str, boundary_discount: float = 0.0,
-               fall_reward: float = 0.0) -> tuple[jax.Array, jax.Array]:
+               fall_reward: float = 0.0, goal: LLGoal = "terminal"
+               ) -> tuple[jax.Array, jax.Array]:
   """LL advantages and value targets, [n_blocks * k, B] (time-major, blocks in order).
 
   Args:
@@ -48,16 +51,22 @@ def ll_targets(blocks: Block, bootstrap: jax.Array, ppo: PPOConfig, reward: str,
       next block's first: 0 cuts (every subgoal an independent task), 1 is 'constant'.
     fall_reward: added to the reward of a step whose episode terminated without success (the
       walker fell); negative makes falling cost the LL even where the discount is cut.
+    goal: 'terminal' ends the return where the episode ends at the goal; 'bootstrap'
+      bootstraps there from the last observation's value, as on truncation (`LLGoal`).
   """
+  if goal not in ("terminal", "bootstrap"):
+    raise ValueError(f"goal must be 'terminal' or 'bootstrap', got {goal!r}")
   s = blocks.ll
   n, k, b = s.value.shape
-  fell = (s.terminated & ~s.success).astype(jnp.float32)
+  fell = s.terminated & ~s.success
   r = (ll_rewards(blocks, reward) + fall_reward * fell) * ppo.reward_scale
+  cut = fell if goal == "bootstrap" else s.terminated
+  goes_on = s.truncated | (s.terminated & ~cut)
   next_first = jnp.concatenate([s.value[1:, 0], bootstrap[None]], axis=0)
-  last_next = jnp.where(s.truncated[:, -1], blocks.ll_value_end, next_first)
+  last_next = jnp.where(goes_on[:, -1], blocks.ll_value_end, next_first)
   v_tp1 = jnp.concatenate([s.value[:, 1:], last_next[:, None]], axis=1)
   ends = s.terminated | s.truncated
-  discount = ppo.discount * (1.0 - s.terminated)
+  discount = ppo.discount * (1.0 - cut)
   cont = 1.0 - ends
   if discount_mode == "block":
     last = (jnp.arange(k) == k - 1)[None, :, None]

@@ -241,7 +241,7 @@ class Trainer:
     boot = self.rollout.ll_values(level.params, carry.env, carry.decision.subgoal)
     adv, target = targets.ll_targets(blocks, boot, cfg.ll, cfg.agent_spec.ll_reward,
                                      cfg.ll_discount_mode, cfg.ll_boundary_discount,
-                                     cfg.ll_fall_reward)
+                                     cfg.ll_fall_reward, cfg.ll_goal)
     s = blocks.ll
     samples = ppo.Samples(inp=_flatten(s.inp, 3), action=_flatten(s.raw_action, 3),
                           logp=s.logp.reshape(-1), adv=adv.reshape(-1), target=target.reshape(-1),

@@ -223,6 +223,13 @@ def test_every_study_resolves_through_the_real_parsers(tmp_path, monkeypatch, ar
     assert configio.differences(frozen, dataclasses.replace(via["source"], body=body)) == [
         "freeze_hl", *steps]
     assert via[f"{body}-scratch"] == configs["fig4-damaged-ant"][f"{body}-scratch"]
+  # whether the LL's return going on at the goal line keeps the ant crossing it: the source
+  # trained on, and made again, with it, each beside the same without
+  assert configio.differences(via["source-goal-bootstrap"], via["source"]) == ["ll_goal"]
+  assert via["source-goal-bootstrap"].ll_goal == "bootstrap"
+  assert configio.differences(via["continued-goal-bootstrap"], via["continued"]) == ["ll_goal"]
+  assert configio.differences(via["continued"], via["source"]) == ["total_steps"]
+  assert via["continued"].total_steps == (20_000_000 if arena == "full" else 1_000_000)
   assert via["source"].total_steps == (100_000_000 if arena == "full" else 3_000_000)
   assert via["ball-source"].total_steps == (24_000_000 if arena == "full" else 1_000_000)
   if arena == "full":  # evaluations cost the ant's calls more than training at every 10 updates
@@ -674,6 +681,27 @@ def test_archives_over_the_limit_come_in_parts_that_unpack(tmp_path):
   assert study.write_archive(str(tmp_path / "s-sources.tgz"), add) == [
       str(tmp_path / "s-sources.tgz")]  # under the default limit: one file, old parts gone
   assert sorted(os.listdir(tmp_path)) == ["new", "root", "s-sources.tgz"]
+
+
+def test_unpack_names_each_runs_newest_checkpoint(tmp_path):
+  """The log names the archive's newest checkpoint of a run it extracts, and the newest one
+  already there of a run it keeps: an archive older than the run shows in the first lines."""
+  run = tmp_path / "old" / "s" / "a"
+  for update in (7, 12):
+    os.makedirs(run / "checkpoints" / str(update))
+  os.makedirs(tmp_path / "old" / "s" / "b")
+  (tmp_path / "old" / "s" / "b" / "config.json").write_text("{}")
+  add = lambda tar: (tar.add(run, "s/a"), tar.add(tmp_path / "old" / "s" / "b", "s/b"))
+  archive = study.write_archive(str(tmp_path / "s-sources.tgz"), add)
+  new, lines = tmp_path / "new", []
+  new.mkdir()
+  assert study.unpack(archive, str(new), log=lines.append) == ["s/a", "s/b"]
+  assert lines == [f"unpacked {tmp_path}/s-sources.tgz: s/a (checkpoint 12), s/b into {new}"]
+  os.makedirs(new / "s" / "a" / "checkpoints" / "40")
+  lines.clear()
+  assert study.unpack(archive, str(new), log=lines.append) == []
+  assert lines == [f"unpacked {tmp_path}/s-sources.tgz: nothing new into {new}; kept what was "
+                   "there: s/a (checkpoint 40), s/b"]
 
 
 TINY = Study("tiny", "A tiny study: a source, a transfer from it and a run from scratch.", (

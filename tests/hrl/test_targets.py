@@ -67,13 +67,15 @@ def make_raw(seed: int = 0) -> Raw:
              hl_boot=f(rng.normal(size=B)))
 
 
-def to_block(raw: Raw) -> Block:
-  """The `Block` the rollout would have returned (inputs and actions are placeholders)."""
+def to_block(raw: Raw, success: np.ndarray | None = None) -> Block:
+  """The `Block` the rollout would have returned (inputs and actions are placeholders); the
+  terminations `success` [N, K, B] marks reached the goal (default: none did)."""
   z = jnp.zeros((N, K, B))
   ll = LLStep(inp=jnp.zeros((N, K, B, 1)), raw_action=jnp.zeros((N, K, B, 2)), logp=z,
               value=jnp.asarray(raw.value), task_reward=jnp.asarray(raw.task),
               guide_reward=jnp.asarray(raw.guide), terminated=jnp.asarray(raw.term),
-              truncated=jnp.asarray(raw.trunc), success=jnp.zeros((N, K, B), bool),
+              truncated=jnp.asarray(raw.trunc),
+              success=jnp.zeros((N, K, B), bool) if success is None else jnp.asarray(success),
               unstable=jnp.zeros((N, K, B), bool), valid=jnp.asarray(raw.valid),
               pos=jnp.zeros((N, K, B, 2)), episode_return=z)
   decision = Decision(subgoal=jnp.zeros((N, B), jnp.int32), logp=jnp.zeros((N, B)),
@@ -307,3 +309,36 @@ def test_ll_returns_by_hand_soft_boundary_and_fall():
   block2 = sum(g**i * r[2, i, 0] for i in range(K)) + g**K * beta * raw.ll_boot[0]
   np.testing.assert_allclose(target[1, 3, 0], r[1, 3, 0] + g * beta * block2, rtol=1e-5)
   np.testing.assert_allclose(target[0, 0, 1], r[0, 0, 1] + g * (r[0, 1, 1] + fall), rtol=1e-5)
+
+
+@pytest.mark.parametrize("mode", ["constant", "block"])
+def test_ll_returns_by_hand_at_the_goal(mode):
+  """Envs 1 and 3 reach the goal, env 1 mid-block at (0, 1), env 3 at (1, 3), its block's last
+  step; env 4 falls at (2, 0). With lambda = 1: 'terminal' ends the LL's return at the goal
+  (no fall reward there); 'bootstrap' goes on from the value of the last observation, a held
+  step's value mid-block and `ll_value_end` at a block's end, never the next episode's; the fall
+  still ends env 4's."""
+  raw = make_raw(8)
+  success = np.zeros((N, K, B), bool)
+  success[0, 1, 1] = success[1, 3, 3] = True
+  g, fall = 0.5, -4.0
+  ppo = PPOConfig(discount=g, gae_lambda=1.0)
+
+  def target(goal):
+    _, t = targets.ll_targets(to_block(raw, success), jnp.asarray(raw.ll_boot), ppo, "guide",
+                              mode, 0.0, fall, goal)
+    return np.asarray(t).reshape(N, K, B)
+
+  r = raw.guide
+  terminal, bootstrap = target("terminal"), target("bootstrap")
+  np.testing.assert_allclose(terminal[0, 1, 1], r[0, 1, 1], rtol=1e-6)
+  np.testing.assert_allclose(terminal[1, 3, 3], r[1, 3, 3], rtol=1e-6)
+  np.testing.assert_allclose(bootstrap[0, 1, 1], r[0, 1, 1] + g * raw.value[0, 2, 1], rtol=1e-6)
+  np.testing.assert_allclose(raw.value[0, 2, 1], raw.ll_end[0, 1])
+  end = 0.0 if mode == "block" else g * raw.ll_end[1, 3]
+  np.testing.assert_allclose(bootstrap[1, 3, 3], r[1, 3, 3] + end, rtol=1e-6)
+  for t in (terminal, bootstrap):
+    np.testing.assert_allclose(t[2, 0, 4], r[2, 0, 4] + fall, rtol=1e-6)
+  np.testing.assert_allclose(bootstrap[0, 0, 1], r[0, 0, 1] + g * bootstrap[0, 1, 1], rtol=1e-6)
+  with pytest.raises(ValueError, match="goal must be"):
+    target("continue")

@@ -69,6 +69,7 @@ BAD_FIELDS = [
     ("ll_boundary_discount", 0.5,
      "ll_boundary_discount=0.5 acts in ll_discount_mode 'block' only (got 'constant')"),
     ("ll_fall_reward", float("inf"), "ll_fall_reward must be finite, got inf"),
+    ("ll_goal", "finish", "ll_goal must be one of 'terminal', 'bootstrap', got 'finish'"),
     ("env.arena.layout", "grid", "env.arena.layout must be one of 'random', 'fixed', got 'grid'"),
     ("body", "octopus", "unknown body 'octopus'"),
     ("num_envs", 0, "num_envs must be at least 1, got 0"),
@@ -108,6 +109,16 @@ def test_a_bad_config_file_is_one_line_naming_the_field(tmp_path, dotted, value,
   text = str(e.value)
   assert text.startswith(f"cannot read {run}/config.json: ") and message in text, text
   assert "\n" not in text
+
+
+@pytest.mark.parametrize("agent", ["flat", "flat-minimap", "hrl-noguide"])
+def test_goal_bootstrap_is_refused_where_the_ll_learns_the_task(agent):
+  """An LL trained on the task reward has reached its task's end at the goal: only a guided LL
+  may bootstrap there."""
+  TrainConfig(ll_goal="bootstrap").validate()
+  with pytest.raises(ValueError, match=f"ll_goal 'bootstrap' is for an LL trained on the "
+                     f"guiding reward; the '{agent}' agent's"):
+    TrainConfig(agent=agent, ll_goal="bootstrap").validate()
 
 
 def test_every_literal_field_is_checked():
