@@ -1153,9 +1153,9 @@ def unpack(paths: Iterable[str], root: str, log: Callable[[str], None] = print) 
       raise UserError(f"cannot read the archive {name}: {e}") from e
     by_run: dict[str, list[str]] = {}
     for m in members:
-      parts = m.name.split("/", 2)
-      if len(parts) > 1:
-        by_run.setdefault("/".join(parts[:2]), []).append(parts[2] if len(parts) > 2 else "")
+      path = m.name.split("/", 2)
+      if len(path) > 1:
+        by_run.setdefault("/".join(path[:2]), []).append(path[2] if len(path) > 2 else "")
     with tar:
       new = [r for r in sorted(by_run) if not os.path.exists(os.path.join(root, r))]
       tar.extractall(root, members=[m for m in members
