@@ -1120,20 +1120,23 @@ def _archives(paths: Iterable[str]) -> dict[str, list[str]]:
   return dict(sorted(groups.items(), key=lambda kv: kv[0].endswith("-runs.tgz")))
 
 
-def _newest_checkpoint(names: Iterable[str]) -> str:
-  """' (checkpoint U)' for the largest update U among the checkpoint folders of a run's
-  `names` (paths relative to the run), '' where it has none."""
-  updates = [int(n.split("/")[1]) for n in names
-             if n.startswith(CHECKPOINT_DIR + "/") and n.split("/")[1].isdigit()]
-  return f" (checkpoint {max(updates)})" if updates else ""
+def _newest_checkpoint(updates: Iterable[str]) -> str:
+  """' (checkpoint U)' for the largest U among a run's checkpoint folder names `updates`, ''
+  where it has none."""
+  numbers = [int(u) for u in updates if u.isdigit()]
+  return f" (checkpoint {max(numbers)})" if numbers else ""
 
 
-def _runs_here(root: str, runs: Iterable[str]) -> str:
-  """Each run of `runs` with its newest checkpoint as `root` holds it."""
-  def names(run: str) -> list[str]:
-    folder = os.path.join(root, run, CHECKPOINT_DIR)
-    return [f"{CHECKPOINT_DIR}/{u}" for u in os.listdir(folder)] if os.path.isdir(folder) else []
-  return ", ".join(run + _newest_checkpoint(names(run)) for run in runs)
+def _archived_updates(members: Iterable[tarfile.TarInfo]) -> list[str]:
+  """The checkpoint folder names among a run's archive members (`NAME/<arm>/...`)."""
+  paths = (m.name.split("/") for m in members)
+  return [p[3] for p in paths if len(p) > 3 and p[2] == CHECKPOINT_DIR]
+
+
+def _updates_here(run_dir: str) -> list[str]:
+  """The checkpoint folder names of the run at `run_dir`."""
+  folder = os.path.join(run_dir, CHECKPOINT_DIR)
+  return os.listdir(folder) if os.path.isdir(folder) else []
 
 
 def unpack(paths: Iterable[str], root: str, log: Callable[[str], None] = print) -> list[str]:
@@ -1151,19 +1154,18 @@ def unpack(paths: Iterable[str], root: str, log: Callable[[str], None] = print) 
       members = tar.getmembers()
     except (OSError, tarfile.TarError, EOFError) as e:
       raise UserError(f"cannot read the archive {name}: {e}") from e
-    by_run: dict[str, list[str]] = {}
+    by_run: dict[str, list[tarfile.TarInfo]] = {}
     for m in members:
-      path = m.name.split("/", 2)
-      if len(path) > 1:
-        by_run.setdefault("/".join(path[:2]), []).append(path[2] if len(path) > 2 else "")
-    with tar:
-      new = [r for r in sorted(by_run) if not os.path.exists(os.path.join(root, r))]
-      tar.extractall(root, members=[m for m in members
-                                    if "/".join(m.name.split("/")[:2]) in new], filter="data")
+      if "/" in m.name:
+        by_run.setdefault("/".join(m.name.split("/")[:2]), []).append(m)
+    new = [r for r in sorted(by_run) if not os.path.exists(os.path.join(root, r))]
     kept = [r for r in sorted(by_run) if r not in new]
-    extracted = ", ".join(r + _newest_checkpoint(by_run[r]) for r in new) or "nothing new"
-    log(f"unpacked {name}: {extracted} into {root}"
-        + (f"; kept what was there: {_runs_here(root, kept)}" if kept else ""))
+    with tar:
+      tar.extractall(root, members=[m for r in new for m in by_run[r]], filter="data")
+    extracted = ", ".join(r + _newest_checkpoint(_archived_updates(by_run[r])) for r in new)
+    here = ", ".join(r + _newest_checkpoint(_updates_here(os.path.join(root, r))) for r in kept)
+    log(f"unpacked {name}: {extracted or 'nothing new'} into {root}"
+        + (f"; kept what was there: {here}" if kept else ""))
     restored += new
   return restored
 
