@@ -131,10 +131,11 @@ def measure(root: str, flags: list[str], threshold: float, limit_s: float,
   for name, phase in phases.items():
     if phase["exit"] != 0:
       raise UserError(f"the {name} run {dirs[name]} failed (exit status {phase['exit']})")
+  summaries = {name: rundir.read_summary(run_dir) or {} for name, run_dir in dirs.items()}
   report = {"flags": flags, "threshold": threshold, "limit_s": limit_s,
-            "device": (rundir.read_summary(cold_dir) or {}).get("device")}
+            "device": summaries["cold"].get("device")}
   for name, phase in phases.items():
-    summary = rundir.read_summary(dirs[name]) or {}
+    summary = summaries[name]
     found = solved(phase["records"])
     report[name] = {"first_eval_s": phase["first_eval_s"],
                     "compile_s": _compile_seconds(summary),
