@@ -304,9 +304,11 @@ def fig4_damaged_ant_via_ball() -> Study:
   """`fig4-damaged-ant` with an ant source that learns: the ant from scratch never passes 50% in
   80M (its HL settles on east, results/ball-to-ant-warmup-gpu-h200-2026-12-23), so the ant source
   is the soft ball source's HL finetuned over a fresh ant LL (`transfer-ant-ll`'s
-  `finetuned-soft-k20-episode`, to 100M); its HL then moves to each welded ant, frozen or
-  finetuned, over a fresh LL, against that body from scratch (`fig4-damaged-ant`'s arms)."""
-  damaged, comparisons = _damaged_ants("source")
+  `finetuned-soft-k20-episode`, to 100M); the HL of that source made with `--ll-goal bootstrap`
+  (two of the 'terminal' source's five ants stopped short of the goal line) then moves to each
+  welded ant, frozen or finetuned, over a fresh LL, against that body from scratch
+  (`fig4-damaged-ant`'s arms)."""
+  damaged, comparisons = _damaged_ants("source-goal-bootstrap")
   arms = (_train("ball-source", "ball", SOFT_SOURCE, *SOFT_K20),
           _transfer("source", "ball-source", "ball", "ant", ANT_VIA_BALL, *FINETUNE_FRESH,
                     *EPISODE_LL, *SOFT_K20_ANT), *damaged,
@@ -317,12 +319,11 @@ def fig4_damaged_ant_via_ball() -> Study:
                     *FINETUNE_FRESH, *EPISODE_LL, *SOFT_K20_ANT, *GOAL_BOOTSTRAP))
   return Study("fig4-damaged-ant-via-ball",
                "Figure 4 (middle) with an ant source that learns: the soft ball source's HL "
-               "finetuned over a fresh ant LL is the ant source; its HL moved to ants with "
-               "legs welded (3, 2, 1 left), frozen or finetuned, each with a fresh LL, against "
-               "each body from scratch. Then whether the ant LL stops short of the goal line "
-               "because its return ends there: the source trained on for 20M env steps "
-               "with its LL's return going on at the goal or not, and the source made again "
-               "with it going on.", arms,
+               "finetuned over a fresh ant LL is the ant source, made with its LL's return "
+               "ending at the goal line or going on there; the HL of the second moved to ants "
+               "with legs welded (3, 2, 1 left), frozen or finetuned, each with a fresh LL, "
+               "against each body from scratch. And the first source trained on for 20M env "
+               "steps with its LL's return going on at the goal or not.", arms,
                (*comparisons, Comparison("continued-goal-bootstrap", "continued"),
                 Comparison("source-goal-bootstrap", "source")), EVAL_25)
 

@@ -208,8 +208,9 @@ def test_every_study_resolves_through_the_real_parsers(tmp_path, monkeypatch, ar
   assert configio.differences(configs["transfer-ant-ll"]["scratch-fall-horizon"],
                               configs["transfer-ant-ll"]["scratch-fall"]) == ["hl.discount"]
   assert configs["transfer-ant-ll"]["scratch-fall-horizon"].hl.discount == 0.99
-  # the damaged ants' source made from the ball: the finetuned ball -> ant arm, its HL then
-  # moved on as fig4-damaged-ant's ant source's is, against the same scratch arms
+  # the damaged ants' source made from the ball: the finetuned ball -> ant arm with the LL's
+  # return going on at the goal, its HL then moved on as fig4-damaged-ant's ant source's is,
+  # against the same scratch arms
   via = configs["fig4-damaged-ant-via-ball"]
   steps = ["total_steps"] if arena == "full" else []  # the short arena's budgets are the same
   assert configio.differences(via["ball-source"],
@@ -220,8 +221,10 @@ def test_every_study_resolves_through_the_real_parsers(tmp_path, monkeypatch, ar
     body = f"ant-{legs}"
     frozen, finetuned = via[f"{body}-frozen-fresh"], via[f"{body}-finetune-fresh"]
     assert (frozen.body, frozen.freeze_hl, finetuned.freeze_hl) == (body, True, False)
-    assert configio.differences(frozen, dataclasses.replace(via["source"], body=body)) == [
+    assert configio.differences(
+        frozen, dataclasses.replace(via["source-goal-bootstrap"], body=body)) == [
         "freeze_hl", *steps]
+    assert frozen.ll_goal == "bootstrap"
     assert via[f"{body}-scratch"] == configs["fig4-damaged-ant"][f"{body}-scratch"]
   # whether the LL's return going on at the goal line keeps the ant crossing it: the source
   # trained on, and made again, with it, each beside the same without
