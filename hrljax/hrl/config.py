@@ -194,6 +194,9 @@ class TrainConfig:
       boundary (the paper's time-varying discount): 0 cuts, 1 is 'constant', between them a
       soft cut under which what follows the block still counts a little.
     ll_goal: what the LL's targets make of an episode ending at the goal (`LLGoal`).
+    hl_goal_reward: added to the HL's reward for the block in which the episode reaches the
+      goal: the task reward (x velocity, the paper's) pays for running on, not for the line,
+      so an HL may park its walker just short of it.
     ll_fall_reward: added to the LL's reward on a step that ends its episode without success
       (the ant falls; the ball never does); negative: falling costs the LL, which the cut
       discount of 'block' mode otherwise makes free after the block.
@@ -224,6 +227,7 @@ class TrainConfig:
   ll_discount_mode: LLDiscountMode = "constant"
   ll_boundary_discount: float = 0.0
   ll_goal: LLGoal = "terminal"
+  hl_goal_reward: float = 0.0
   ll_fall_reward: float = 0.0
   freeze_hl: bool = False
   freeze_ll: bool = False
@@ -300,6 +304,10 @@ class TrainConfig:
       raise ValueError(f"ll_goal 'bootstrap' is for an LL trained on the guiding reward; the "
                        f"{self.agent!r} agent's is trained on the task reward, whose task ends "
                        f"at the goal")
+    check_range("hl_goal_reward", self.hl_goal_reward)
+    if self.hl_goal_reward and (not self.hierarchical or self.agent_spec.hl_scripted):
+      raise ValueError(f"hl_goal_reward={self.hl_goal_reward:g} is paid to a trained HL; the "
+                       f"{self.agent!r} agent has none")
     if self.hl_warmup_steps < 0:
       raise ValueError(f"hl_warmup_steps must be >= 0, got {self.hl_warmup_steps}")
     for name in ("num_envs", "k", "blocks_per_rollout", "total_steps", "eval_envs",

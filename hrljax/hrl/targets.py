@@ -4,7 +4,8 @@ LL: one sample per LL step, rewarded by the guiding reward (or the task reward f
 `hrl-noguide` and flat agents) plus an optional reward on falling (an episode that terminates
 without reaching the goal), discounted every step by gamma^L; in 'block' mode the discount
 across every subgoal boundary is gamma^L times a boundary factor (0: cut). HL: one sample per
-block, rewarded by the block's summed task reward and discounted once per block by gamma^H.
+block, rewarded by the block's summed task reward (plus an optional reward in the block that
+reaches the goal) and discounted once per block by gamma^H.
 Both bootstrap on truncation (from the final observation's value) and never on termination;
 the LL, with `goal='bootstrap'`, also where the episode ends at the goal (its own task,
 following subgoals, goes on).
@@ -87,15 +88,18 @@ def hl_rewards(blocks: Block) -> tuple[jax.Array, jax.Array, jax.Array]:
           jnp.any(s.truncated, axis=1))
 
 
-def hl_targets(blocks: Block, bootstrap: jax.Array, ppo: PPOConfig) -> tuple[jax.Array, jax.Array]:
+def hl_targets(blocks: Block, bootstrap: jax.Array, ppo: PPOConfig,
+               goal_reward: float = 0.0) -> tuple[jax.Array, jax.Array]:
   """HL advantages and value targets, [n_blocks, B].
 
   Args:
     blocks: the rollout, stacked [n_blocks].
     bootstrap: (B,) b^H of the decision after the rollout.
     ppo: the HL's PPO settings; `discount` is gamma^H, applied once per block.
+    goal_reward: added to the reward of a block in which the episode reaches the goal.
   """
   r, term, trunc = hl_rewards(blocks)
+  r = r + goal_reward * jnp.any(blocks.ll.success, axis=1)
   v = blocks.decision.value
   v_tp1 = jnp.where(trunc, blocks.hl_value_end, jnp.concatenate([v[1:], bootstrap[None]]))
   return _gae_batch(r * ppo.reward_scale, v, v_tp1, ppo.discount * (1.0 - term),

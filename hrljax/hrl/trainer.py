@@ -254,7 +254,7 @@ class Trainer:
   def _update_hl(self, level: ppo.LevelState, blocks: Block, carry: Carry, key: jax.Array,
                  update: jax.Array) -> tuple[ppo.LevelState, PPOTerms]:
     cfg = self.cfg
-    adv, target = targets.hl_targets(blocks, carry.decision.value, cfg.hl)
+    adv, target = targets.hl_targets(blocks, carry.decision.value, cfg.hl, cfg.hl_goal_reward)
     d = blocks.decision
     samples = ppo.Samples(inp=_flatten(d.hl_in, 2), action=d.subgoal.reshape(-1),
                           logp=d.logp.reshape(-1), adv=adv.reshape(-1), target=target.reshape(-1),

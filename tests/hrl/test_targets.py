@@ -342,3 +342,23 @@ def test_ll_returns_by_hand_at_the_goal(mode):
   np.testing.assert_allclose(bootstrap[0, 0, 1], r[0, 0, 1] + g * bootstrap[0, 1, 1], rtol=1e-6)
   with pytest.raises(ValueError, match="goal must be"):
     target("continue")
+
+
+def test_hl_goal_reward_by_hand():
+  """Env 1's episode reaches the goal mid-block 0, env 3's at block 1's last step: with lambda
+  = 1 each of those blocks' targets gains the goal reward, the blocks before them gamma^H times
+  it, and the return still ends at the goal; the metric's block rewards stay the task's."""
+  raw = make_raw(10)
+  success = np.zeros((N, K, B), bool)
+  success[0, 1, 1] = success[1, 3, 3] = True
+  g, bonus = 0.5, 8.0
+  ppo = PPOConfig(discount=g, gae_lambda=1.0)
+  block = to_block(raw, success)
+  _, base = targets.hl_targets(block, jnp.asarray(raw.hl_boot), ppo)
+  _, paid = targets.hl_targets(block, jnp.asarray(raw.hl_boot), ppo, bonus)
+  gain = np.zeros((N, B))
+  gain[0, 1] = gain[1, 3] = bonus
+  gain[0, 3] = g * bonus
+  np.testing.assert_allclose(np.asarray(paid) - np.asarray(base), gain, atol=1e-5)
+  np.testing.assert_allclose(paid[0, 1], raw.task[0, :, 1].sum() + bonus, rtol=1e-6)
+  np.testing.assert_allclose(targets.hl_rewards(block)[0], raw.task.sum(axis=1), rtol=1e-6)

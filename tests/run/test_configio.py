@@ -69,6 +69,7 @@ BAD_FIELDS = [
     ("ll_boundary_discount", 0.5,
      "ll_boundary_discount=0.5 acts in ll_discount_mode 'block' only (got 'constant')"),
     ("ll_fall_reward", float("inf"), "ll_fall_reward must be finite, got inf"),
+    ("hl_goal_reward", float("nan"), "hl_goal_reward must be finite, got nan"),
     ("ll_goal", "finish", "ll_goal must be one of 'terminal', 'bootstrap', got 'finish'"),
     ("env.arena.layout", "grid", "env.arena.layout must be one of 'random', 'fixed', got 'grid'"),
     ("body", "octopus", "unknown body 'octopus'"),
@@ -119,6 +120,16 @@ def test_goal_bootstrap_is_refused_where_the_ll_learns_the_task(agent):
   with pytest.raises(ValueError, match=f"ll_goal 'bootstrap' is for an LL trained on the "
                      f"guiding reward; the '{agent}' agent's"):
     TrainConfig(agent=agent, ll_goal="bootstrap").validate()
+
+
+@pytest.mark.parametrize("agent", ["flat", "flat-minimap", "hrl-scripted"])
+def test_hl_goal_reward_is_refused_without_a_trained_hl(agent):
+  TrainConfig(hl_goal_reward=10.0).validate()
+  TrainConfig(agent="hrl-noguide", hl_goal_reward=10.0).validate()
+  TrainConfig(agent=agent).validate()
+  with pytest.raises(ValueError, match=f"hl_goal_reward=10 is paid to a trained HL; the "
+                     f"'{agent}' agent has none"):
+    TrainConfig(agent=agent, hl_goal_reward=10.0).validate()
 
 
 def test_every_literal_field_is_checked():
