@@ -296,6 +296,12 @@ GOAL_BOOTSTRAP = ("--ll-goal", "bootstrap")
 members 0 and 3 of the via-ball ant source fell from 91-93% held-out success at 57-66M to 12-72%
 and 36-95% while their falls stayed at 3-11% and their x reached at 45-47 m: the ants stopped short
 of the goal line (results/ant-source-via-ball-gpu-h200-2026-12-24)."""
+HL_GOAL_REWARD = ("--hl-goal-reward", "100")
+"""A reward of 100 (five metres' worth of x velocity) for the HL in the block that reaches the
+goal. Member 0 of the via-ball ant source parked with an LL that crosses: forced to east past
+x 45 m it finished 93% of held-out episodes against 66% as trained
+(results/ant-source-via-ball-gpu-h200-2026-12-24/east_probe.txt); the ball's learning was the
+same with it (results/hl-goal-ball-cpu-short-2026-12-24)."""
 CONTINUED = {"short": 1_000_000, "full": 20_000_000}
 """The via-ball ant source trained on with both levels finetuned."""
 
@@ -304,11 +310,12 @@ def fig4_damaged_ant_via_ball() -> Study:
   """`fig4-damaged-ant` with an ant source that learns: the ant from scratch never passes 50% in
   80M (its HL settles on east, results/ball-to-ant-warmup-gpu-h200-2026-12-23), so the ant source
   is the soft ball source's HL finetuned over a fresh ant LL (`transfer-ant-ll`'s
-  `finetuned-soft-k20-episode`, to 100M); the HL of that source made with `--ll-goal bootstrap`
-  (two of the 'terminal' source's five ants stopped short of the goal line) then moves to each
-  welded ant, frozen or finetuned, over a fresh LL, against that body from scratch
-  (`fig4-damaged-ant`'s arms)."""
-  damaged, comparisons = _damaged_ants("source-goal-bootstrap")
+  `finetuned-soft-k20-episode`, to 100M). Two of the first such source's five ants stopped
+  short of the goal line, one held back by its LL, one by its HL, so the source is made again
+  with the LL's return going on at the goal, and with that and a reward for the HL at the line;
+  the HL of the second moves to each welded ant, frozen or finetuned, over a fresh LL, against
+  that body from scratch (`fig4-damaged-ant`'s arms)."""
+  damaged, comparisons = _damaged_ants("source-goal-bootstrap-hl-reward")
   arms = (_train("ball-source", "ball", SOFT_SOURCE, *SOFT_K20),
           _transfer("source", "ball-source", "ball", "ant", ANT_VIA_BALL, *FINETUNE_FRESH,
                     *EPISODE_LL, *SOFT_K20_ANT), *damaged,
@@ -316,16 +323,21 @@ def fig4_damaged_ant_via_ball() -> Study:
                       "finetune", "--ll", "finetune", *flags)
             for suffix, flags in (("", ()), ("-goal-bootstrap", GOAL_BOOTSTRAP))),
           _transfer("source-goal-bootstrap", "ball-source", "ball", "ant", ANT_VIA_BALL,
-                    *FINETUNE_FRESH, *EPISODE_LL, *SOFT_K20_ANT, *GOAL_BOOTSTRAP))
+                    *FINETUNE_FRESH, *EPISODE_LL, *SOFT_K20_ANT, *GOAL_BOOTSTRAP),
+          _transfer("source-goal-bootstrap-hl-reward", "ball-source", "ball", "ant",
+                    ANT_VIA_BALL, *FINETUNE_FRESH, *EPISODE_LL, *SOFT_K20_ANT, *GOAL_BOOTSTRAP,
+                    *HL_GOAL_REWARD))
   return Study("fig4-damaged-ant-via-ball",
                "Figure 4 (middle) with an ant source that learns: the soft ball source's HL "
                "finetuned over a fresh ant LL is the ant source, made with its LL's return "
-               "ending at the goal line or going on there; the HL of the second moved to ants "
-               "with legs welded (3, 2, 1 left), frozen or finetuned, each with a fresh LL, "
-               "against each body from scratch. And the first source trained on for 20M env "
-               "steps with its LL's return going on at the goal or not.", arms,
+               "ending at the goal line or going on there, and going on there with a reward "
+               "for the HL at the line; the HL of the third moved to ants with legs welded (3, "
+               "2, 1 left), frozen or finetuned, each with a fresh LL, against each body from "
+               "scratch. And the first source trained on for 20M env steps with its LL's "
+               "return going on at the goal or not.", arms,
                (*comparisons, Comparison("continued-goal-bootstrap", "continued"),
-                Comparison("source-goal-bootstrap", "source")), EVAL_25)
+                Comparison("source-goal-bootstrap", "source"),
+                Comparison("source-goal-bootstrap-hl-reward", "source-goal-bootstrap")), EVAL_25)
 
 
 HL_SOURCES = (("source", ()), ("source-progress", PROGRESS), ("source-explore", EXPLORE),

@@ -1,8 +1,9 @@
-"""Held-out success and the HL's value loss of both runs of this page, per member.
+"""Held-out success and the HL's value loss of this page's three runs, per member.
 
     python results/hl-goal-ball-cpu-short-2026-12-24/plot.py RUNS_DIR OUT.png
 
-RUNS_DIR holds `terminal/` and `hl-bootstrap/` (this page's runs.tgz, extracted).
+RUNS_DIR holds `terminal/`, `hl-bootstrap/` and `hl-goal-reward-100/` (this page's runs.tgz,
+extracted).
 """
 
 from __future__ import annotations
@@ -16,8 +17,9 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-ARMS = (("terminal", "--hl-goal terminal (default)", "tab:blue"),
-        ("hl-bootstrap", "--hl-goal bootstrap", "tab:red"))
+ARMS = (("terminal", "default (the HL's return ends at the goal)", "tab:blue"),
+        ("hl-bootstrap", "return going on at the goal (patch)", "tab:red"),
+        ("hl-goal-reward-100", "--hl-goal-reward 100", "tab:green"))
 
 
 def main(runs: str, out: str) -> None:

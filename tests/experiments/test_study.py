@@ -209,8 +209,8 @@ def test_every_study_resolves_through_the_real_parsers(tmp_path, monkeypatch, ar
                               configs["transfer-ant-ll"]["scratch-fall"]) == ["hl.discount"]
   assert configs["transfer-ant-ll"]["scratch-fall-horizon"].hl.discount == 0.99
   # the damaged ants' source made from the ball: the finetuned ball -> ant arm with the LL's
-  # return going on at the goal, its HL then moved on as fig4-damaged-ant's ant source's is,
-  # against the same scratch arms
+  # return going on at the goal and a reward for the HL at the line, its HL then moved on as
+  # fig4-damaged-ant's ant source's is, against the same scratch arms
   via = configs["fig4-damaged-ant-via-ball"]
   steps = ["total_steps"] if arena == "full" else []  # the short arena's budgets are the same
   assert configio.differences(via["ball-source"],
@@ -222,14 +222,17 @@ def test_every_study_resolves_through_the_real_parsers(tmp_path, monkeypatch, ar
     frozen, finetuned = via[f"{body}-frozen-fresh"], via[f"{body}-finetune-fresh"]
     assert (frozen.body, frozen.freeze_hl, finetuned.freeze_hl) == (body, True, False)
     assert configio.differences(
-        frozen, dataclasses.replace(via["source-goal-bootstrap"], body=body)) == [
+        frozen, dataclasses.replace(via["source-goal-bootstrap-hl-reward"], body=body)) == [
         "freeze_hl", *steps]
-    assert frozen.ll_goal == "bootstrap"
+    assert (frozen.ll_goal, frozen.hl_goal_reward) == ("bootstrap", 100.0)
     assert via[f"{body}-scratch"] == configs["fig4-damaged-ant"][f"{body}-scratch"]
   # whether the LL's return going on at the goal line keeps the ant crossing it: the source
   # trained on, and made again, with it, each beside the same without
   assert configio.differences(via["source-goal-bootstrap"], via["source"]) == ["ll_goal"]
   assert via["source-goal-bootstrap"].ll_goal == "bootstrap"
+  # and with a reward for the HL at the goal line besides
+  assert configio.differences(via["source-goal-bootstrap-hl-reward"],
+                              via["source-goal-bootstrap"]) == ["hl_goal_reward"]
   assert configio.differences(via["continued-goal-bootstrap"], via["continued"]) == ["ll_goal"]
   assert configio.differences(via["continued"], via["source"]) == ["total_steps"]
   assert via["continued"].total_steps == (20_000_000 if arena == "full" else 1_000_000)
