@@ -313,7 +313,7 @@ def fig4_damaged_ant_via_ball() -> Study:
   `finetuned-soft-k20-episode`, to 100M). Two of the first such source's five ants stopped
   short of the goal line, one held back by its LL, one by its HL, so the source is made again
   with the LL's return going on at the goal, and with that and a reward for the HL at the line;
-  the HL of the second moves to each welded ant, frozen or finetuned, over a fresh LL, against
+  the HL of the last moves to each welded ant, frozen or finetuned, over a fresh LL, against
   that body from scratch (`fig4-damaged-ant`'s arms)."""
   damaged, comparisons = _damaged_ants("source-goal-bootstrap-hl-reward")
   arms = (_train("ball-source", "ball", SOFT_SOURCE, *SOFT_K20),
