@@ -5,13 +5,14 @@ LL: one sample per LL step, rewarded by the guiding reward (or the task reward f
 without reaching the goal), discounted every step by gamma^L; in 'block' mode the discount
 across every subgoal boundary is gamma^L times a boundary factor (0: cut). HL: one sample per
 block, rewarded by the block's summed task reward (plus an optional reward in the block that
-reaches the goal) and discounted once per block by gamma^H.
-Both bootstrap on truncation (from the final observation's value) and never on termination;
-the LL, with `goal='bootstrap'`, also where the episode ends at the goal (its own task,
-following subgoals, goes on).
+reaches the goal) and discounted once per block by gamma^H. Both bootstrap on truncation (from
+the final observation's value) and never on termination; the LL, with `goal='bootstrap'`, also
+where the episode ends at the goal (its own task, following subgoals, goes on).
 """
 
 from __future__ import annotations
+
+import typing
 
 import jax
 import jax.numpy as jnp
@@ -55,8 +56,8 @@ def ll_targets(blocks: Block, bootstrap: jax.Array, ppo: PPOConfig, reward: str,
     goal: 'terminal' ends the return where the episode ends at the goal; 'bootstrap'
       bootstraps there from the last observation's value, as on truncation (`LLGoal`).
   """
-  if goal not in ("terminal", "bootstrap"):
-    raise ValueError(f"goal must be 'terminal' or 'bootstrap', got {goal!r}")
+  if goal not in typing.get_args(LLGoal):
+    raise ValueError(f"goal must be one of {typing.get_args(LLGoal)}, got {goal!r}")
   s = blocks.ll
   n, k, b = s.value.shape
   fell = s.terminated & ~s.success
