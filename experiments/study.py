@@ -14,6 +14,9 @@ them, within a time budget (`--budget-s`, 0 for none): each arm started gets `--
 to stop (evaluated and checkpointed) before the call's deadline, no arm starts with less than
 `MIN_START_S` left, and an arm whose source is not complete waits for a later call. A complete
 arm is skipped, an incomplete one resumes: run the same command again until every arm is done.
+An incomplete arm that is a transfer-only copy (one kept under results/ when the device time
+ran out before it finished) cannot resume: it is not run, says so, and its transfers start
+from it as it is.
 With `--jobs 1` (the default on a CPU) the arms run one after the other in this process, so
 arms of one config share its compiled functions; with more (4 on a GPU) each arm is a process
 of its own with `XLA_PYTHON_CLIENT_MEM_FRACTION` set to share the GPU (`--gpu-memory`, 0.9 by
@@ -79,7 +82,8 @@ from experiments.summarize import (half_verdict, median_ratio, ratio_bound, soon
                                   within_half, write_markdown)
 from hrljax.run import lock, metrics  # noqa: E402
 from hrljax.run.errors import ArgumentParser, UserError, check_writable_dir, cli  # noqa: E402
-from hrljax.run.rundir import CHECKPOINT_DIR, CONFIG_FILE, load_config, read_summary  # noqa: E402
+from hrljax.run.rundir import (CHECKPOINT_DIR, CONFIG_FILE, TRANSFER_ONLY_FILE,  # noqa: E402
+                               load_config, read_summary)
 
 ENTRIES = {"train": "hrljax.train", "transfer": "hrljax.transfer"}
 """The entry point of each kind of arm: its module (run as `python -m`)."""
@@ -293,17 +297,27 @@ def plan(study: Study, opts: Options) -> tuple[Task, ...]:
 
 
 COMPLETE, INCOMPLETE, NOT_STARTED = "complete", "incomplete", "not started"
+AS_IS = "transfer-only"
+"""An incomplete run that is a transfer-only copy (`hrljax.run.rundir.transfer_only_copy`, e.g.
+one committed under results/ after its device time ran out): it cannot train on, so it is never
+resumed, and the arms that transfer from it take it as it is."""
+USABLE = (COMPLETE, AS_IS)
+"""The statuses of a source that its transfers may start from."""
 
 
 def status(task: Task) -> str:
   """COMPLETE when the run's summary says complete at the task's steps and seeds (or more
-  steps), NOT_STARTED when it has no run directory, INCOMPLETE otherwise."""
+  steps), NOT_STARTED when it has no run directory, AS_IS when it is an incomplete
+  transfer-only copy of the task's seeds, INCOMPLETE otherwise."""
   summary = read_summary(task.run_dir)
   if summary is None:
     return INCOMPLETE if os.path.isdir(task.run_dir) else NOT_STARTED
-  done = (summary.get("complete") and summary.get("seeds", list(task.seeds)) == list(task.seeds)
-          and min(np.atleast_1d(summary.get("env_steps", 0))) >= task.steps)
-  return COMPLETE if done else INCOMPLETE
+  seeds = summary.get("seeds", list(task.seeds)) == list(task.seeds)
+  if (summary.get("complete") and seeds
+      and min(np.atleast_1d(summary.get("env_steps", 0))) >= task.steps):
+    return COMPLETE
+  as_is = seeds and os.path.exists(os.path.join(task.run_dir, TRANSFER_ONLY_FILE))
+  return AS_IS if as_is else INCOMPLETE
 
 
 class Handle(Protocol):
@@ -482,15 +496,22 @@ def schedule(tasks: tuple[Task, ...], launch: Launch, jobs: int, budget: Budget,
     poll_s: seconds between polls.
 
   Returns:
-    Each task's outcome: SKIPPED (complete before), COMPLETE, INCOMPLETE (stopped by its
-    budget), FAILED, WAITING (its source is not complete) or NO_TIME (not started).
+    Each task's outcome: SKIPPED (complete before), AS_IS (an incomplete transfer-only
+    copy, not run), COMPLETE, INCOMPLETE (stopped by its budget), FAILED, WAITING (its source
+    is neither complete nor a transfer-only copy) or NO_TIME (not started).
   """
   known = {t.arm: t for t in tasks} if known is None else known
   calls = _Calls(pending=[], running={}, outcome={})
   for t in tasks:
-    if status(t) == COMPLETE:
+    state = status(t)
+    if state == COMPLETE:
       calls.outcome[t.arm] = SKIPPED
       log(f"[{t.arm}] complete ({t.steps:,} env steps per member), skipped")
+    elif state == AS_IS:
+      calls.outcome[t.arm] = AS_IS
+      steps = min(np.atleast_1d((read_summary(t.run_dir) or {}).get("env_steps", 0)))
+      log(f"[{t.arm}] a transfer-only copy at {steps:,} of {t.steps:,} env steps per member: "
+          f"it cannot train on, and the arms that transfer from it take it as it is")
     else:
       calls.pending.append(t)
   while calls.pending or calls.running:
@@ -506,7 +527,8 @@ READY, LATER, NEVER = "ready", "later", "never"
 
 
 def _source_state(task: Task, calls: _Calls, known: Mapping[str, Task]) -> str:
-  """READY when `task` may start (no source, or a complete one that has ended); LATER while
+  """READY when `task` may start (no source, or a complete one that has ended, or an
+  incomplete transfer-only copy: `AS_IS`); LATER while
   its source is to run or running in this call (a process that has written its summary may
   still be exiting); NEVER when it cannot start (the source ended incomplete or failed, or is
   not run in this call)."""
@@ -514,7 +536,7 @@ def _source_state(task: Task, calls: _Calls, known: Mapping[str, Task]) -> str:
     return READY
   if task.source in calls.running or task.source in {t.arm for t in calls.pending}:
     return LATER
-  return READY if status(known[task.source]) == COMPLETE else NEVER
+  return READY if status(known[task.source]) in USABLE else NEVER
 
 
 def _start_ready(calls: _Calls, launch: Launch, jobs: int, budget: Budget,
@@ -530,7 +552,8 @@ def _start_ready(calls: _Calls, launch: Launch, jobs: int, budget: Budget,
     calls.pending.remove(task)
     if source == NEVER:
       calls.outcome[task.arm] = WAITING
-      log(f"[{task.arm}] waits: its source {task.source} is not complete")
+      log(f"[{task.arm}] waits: its source {task.source} is not complete (nor a transfer-only "
+          f"copy)")
       continue
     left = budget.left(clock())
     if left is not None and left < budget.min_start_s:
@@ -573,10 +596,14 @@ def _ended(task: Task, rc: int, handle: Handle, log) -> str:
 
 
 def _final_line(tasks: tuple[Task, ...], outcome: dict[str, str], log) -> None:
-  left = [t.arm for t in tasks if outcome.get(t.arm) not in (SKIPPED, COMPLETE)]
+  left = [t.arm for t in tasks if outcome.get(t.arm) not in (SKIPPED, COMPLETE, AS_IS)]
+  as_is = [t.arm for t in tasks if outcome.get(t.arm) == AS_IS]
   if left:
     log(f"incomplete: {', '.join(f'{a} ({outcome[a]})' for a in left)}; run the same "
         f"command again to resume")
+  elif as_is:
+    log(f"all {len(tasks)} arms complete but {', '.join(as_is)}, taken as transfer-only "
+        f"copies")
   else:
     log(f"all {len(tasks)} arms complete")
 
@@ -1031,13 +1058,14 @@ def _add_transfer_only(tar: tarfile.TarFile, task: Task, name: str) -> int:
 
 def _add_sources(tasks: tuple[Task, ...], name: str,
                  log: Callable[[str], None]) -> Callable[[tarfile.TarFile], None]:
-  """Adds each source arm with its newest checkpoint: a complete one as a transfer-only copy,
-  an incomplete one whole, to resume."""
+  """Adds each source arm with its newest checkpoint: a complete one or a transfer-only copy as
+  a transfer-only copy, an incomplete one whole, to resume."""
   def add(tar: tarfile.TarFile) -> None:
     for t in tasks:
-      if status(t) == COMPLETE:
+      state = status(t)
+      if state in USABLE:
         update = _add_transfer_only(tar, t, name)
-        log(f"pack: source {t.arm} (complete) for transfers only, update {update} without "
+        log(f"pack: source {t.arm} ({state}) for transfers only, update {update} without "
             f"its optimiser states")
         continue
       _add_resumable((t,), name)(tar)

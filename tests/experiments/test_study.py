@@ -433,13 +433,34 @@ def test_a_failed_or_stopped_source_leaves_its_transfer_waiting(tmp_path):
   out = _schedule(tasks, launch, clock, 2, Budget(), lines)
   assert out == {"s": FAILED, "b": COMPLETE, "t": WAITING}
   assert "[s] failed (exit 1): boom" in lines
-  assert "[t] waits: its source s is not complete" in lines
+  assert "[t] waits: its source s is not complete (nor a transfer-only copy)" in lines
   # Only the transfer asked for (--only t), its source stopped by an earlier budget: it waits.
   _write_summary(tasks[0], False, 80)
   known = {t.arm: t for t in tasks}
   assert _schedule(tasks[2:], launch, clock, 1, Budget(), [], known) == {"t": WAITING}
   _write_summary(tasks[0], True, 160)
   assert _schedule(tasks[2:], launch, clock, 1, Budget(), [], known) == {"t": COMPLETE}
+
+
+def test_an_incomplete_transfer_only_source_is_taken_as_it_is(tmp_path):
+  """A source stopped at 80 of its 160 steps and kept as a transfer-only copy (as one committed
+  under results/) is not run, and its transfer starts from it; of other seeds it is not."""
+  tasks = study.plan(DEPS, Options(seeds=(0, 1), root=str(tmp_path)))
+  source = tasks[0]
+  _write_summary(source, False, 80)
+  assert study.status(source) == INCOMPLETE
+  with open(os.path.join(source.run_dir, "TRANSFER_ONLY"), "w") as f:
+    json.dump({"copied_from": "elsewhere", "update": 1}, f)
+  assert study.status(source) == study.AS_IS
+  assert study.status(dataclasses.replace(source, seeds=(0, 2))) == INCOMPLETE
+  clock, lines = FakeClock(), []
+  launch = FakeLauncher(clock, {"b": 10, "t": 10})
+  out = _schedule(tasks, launch, clock, 1, Budget(), lines)
+  assert [a for a, _, _ in launch.started] == ["b", "t"]
+  assert out == {"s": study.AS_IS, "b": COMPLETE, "t": COMPLETE}
+  assert lines[0] == ("[s] a transfer-only copy at 80 of 160 env steps per member: it cannot "
+                      "train on, and the arms that transfer from it take it as it is")
+  assert lines[-1] == "all 3 arms complete but s, taken as transfer-only copies"
 
 
 def test_complete_means_the_asked_steps_and_seeds(tmp_path):
