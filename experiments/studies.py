@@ -314,7 +314,10 @@ def fig4_damaged_ant_via_ball() -> Study:
   short of the goal line, one held back by its LL, one by its HL, so the source is made again
   with the LL's return going on at the goal, and with that and a reward for the HL at the line;
   the HL of the last moves to each welded ant, frozen or finetuned, over a fresh LL, against
-  that body from scratch (`fig4-damaged-ant`'s arms)."""
+  that body from scratch (`fig4-damaged-ant`'s arms). That last source ran to 71.43M of its
+  100M (seeds 0-2, every member >= 80% from 53.25M on); its transfer-only copy, which `--unpack`
+  restores and the damaged ants take as it is, is
+  results/ant-source-hl-reward-gpu-h100-2026-12-24."""
   damaged, comparisons = _damaged_ants("source-goal-bootstrap-hl-reward")
   arms = (_train("ball-source", "ball", SOFT_SOURCE, *SOFT_K20),
           _transfer("source", "ball-source", "ball", "ant", ANT_VIA_BALL, *FINETUNE_FRESH,
