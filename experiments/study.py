@@ -528,10 +528,9 @@ READY, LATER, NEVER = "ready", "later", "never"
 
 def _source_state(task: Task, calls: _Calls, known: Mapping[str, Task]) -> str:
   """READY when `task` may start (no source, or a complete one that has ended, or an
-  incomplete transfer-only copy: `AS_IS`); LATER while
-  its source is to run or running in this call (a process that has written its summary may
-  still be exiting); NEVER when it cannot start (the source ended incomplete or failed, or is
-  not run in this call)."""
+  incomplete transfer-only copy: `AS_IS`); LATER while its source is to run or running in this
+  call (a process that has written its summary may still be exiting); NEVER when it cannot
+  start (the source ended incomplete or failed, or is not run in this call)."""
   if task.source is None:
     return READY
   if task.source in calls.running or task.source in {t.arm for t in calls.pending}:
