@@ -28,7 +28,7 @@ the GPU's throughput over all of them stayed about the same, so a call of a few 
 most done with one or two arms at a time (results/hl-navigation-gpu-h100-2026-12-21).
 
 After every call the report is written to `--out` (default `ROOT/NAME/report`): `table.md` and
-`table.json` (per arm: steps to 50% and 90% held-out success and final success and return, as
+`table.json` (per arm: steps to 50%, 80% and 90% held-out success and final success and return, as
 mean and range over members, and what the walkers and HLs do at the last evaluation: x reached,
 episode length, guiding reward per block, the HL's subgoal entropy and non-east share; per
 comparison: each seed's steps to 50% against its baseline's; per seed: every arm) and
@@ -798,12 +798,13 @@ def _trained(r: dict) -> str:
 
 def _arm_row(name: str, r: dict) -> str:
   if "aggregate" not in r:
-    return f"| {name} | {r['entry']} | - | - | {r['status']} | 0 | - | - | - | - | - |"
+    return f"| {name} | {r['entry']} | - | - | {r['status']} | 0 | - | - | - | - | - | - |"
   agg, p = r["aggregate"], r["aggregate"]["members"]
   ret = lambda x: f"{x:.1f}"
   return (f"| {name} | {r['entry']} | {r['body']} | {r['agent']} | {r['status']} | "
           f"{_trained(r)} of {r['target_steps']:,} | {_reached(agg['steps_to_50'], p)} | "
-          f"{_reached(agg['steps_to_90'], p)} | {_spread(agg['final_success'], _pct)} | "
+          f"{_reached(agg['steps_to_80'], p)} | {_reached(agg['steps_to_90'], p)} | "
+          f"{_spread(agg['final_success'], _pct)} | "
           f"{_spread(agg['final_return'], ret)} | "
           f"{_spread(agg['final_rule_agreement'], lambda x: f'{x:.2f}')} |")
 
@@ -879,10 +880,17 @@ def _seed_rows(data: dict) -> list[str]:
     for name in names:
       m = next((m for m in data["arms"][name].get("members", []) if m["seed"] == seed), None)
       ok = m is not None and m["final_eval"]
-      cells.append(f"{fmt_steps(m['steps_to_50'])} / {_pct(m['final_eval']['success'])}"
-                   if ok else "-")
+      cells.append(_seed_cell(m) if ok else "-")
     rows.append(f"| {seed} | {' | '.join(cells)} |")
   return rows
+
+
+def _seed_cell(member: dict) -> str:
+  """One member's cell of the per-seed table, e.g. '9.83M / 11.47M, 98% (951)'."""
+  final = member["final_eval"]
+  ret = f" ({final['return']:.0f})" if "return" in final else ""
+  return (f"{fmt_steps(member['steps_to_50'])} / {fmt_steps(member['steps_to_80'])}, "
+          f"{_pct(final['success'])}{ret}")
 
 
 def device_names(arms: Iterable[dict]) -> list[str]:
@@ -903,8 +911,8 @@ def markdown(data: dict) -> str:
            "asking for the scripted HL's subgoal): the last evaluation, mean [min, max] over "
            "members.", "",
            "| arm | entry | body | agent | status | env steps per member | steps to 50% "
-           "| steps to 90% | final success | final return | HL rule agreement |",
-           "|---|---|---|---|---|---:|---|---|---|---|---|",
+           "| steps to 80% | steps to 90% | final success | final return | HL rule agreement |",
+           "|---|---|---|---|---|---:|---|---|---|---|---|---|",
            *(_arm_row(name, r) for name, r in data["arms"].items())]
   lines += ["", "### What the walkers and the HLs do, at the last evaluation", "",
             "Mean [min, max] over members: the furthest x of a held-out episode (start 0, "
@@ -925,7 +933,8 @@ def markdown(data: dict) -> str:
               "|---|---|---:|---:|---:|---:|---|---|"]
     for c in data["comparisons"]:
       lines += _comparison_rows(c)
-  lines += ["", "### Per seed: steps to 50% / final held-out success", "", *_seed_rows(data)]
+  lines += ["", "### Per seed: steps to 50% / 80% held-out success, final success (final "
+            "return)", "", *_seed_rows(data)]
   lines += _time_rows(data["arms"])
   return "\n".join(lines) + "\n"
 

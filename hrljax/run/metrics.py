@@ -26,8 +26,9 @@ def flat_scalars(tree: Any, prefix: str = "") -> dict[str, float]:
   return out
 
 
-LEVELS = (0.5, 0.9)
-"""Held-out success levels whose first env step every summary reports."""
+LEVELS = (0.5, 0.8, 0.9)
+"""Held-out success levels whose first env step every summary reports (80%: the level the ant
+studies are judged at, the paper's and issues 18-19's)."""
 
 
 def read(run_dir: str) -> list[dict]:

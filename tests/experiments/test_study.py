@@ -595,8 +595,8 @@ def test_report_of_hand_written_runs(tmp_path):
   assert (c["median_ratio"], c["median_ratio_exact"]) == (pytest.approx(0.5), False)
   text = open(tmp_path / "out" / "table.md").read()
   assert ("| moved | transfer | damaged-ball | hrl | complete | 300,000 of 300,000 | "
-          "150k [100k, 200k], 2 of 2 | 200k [200k, 200k], 1 of 2 | 50% [25%, 75%] | "
-          "50.0 [25.0, 75.0] |") in text
+          "150k [100k, 200k], 2 of 2 | 200k [200k, 200k], 1 of 2 | 200k [200k, 200k], 1 of 2 | "
+          "50% [25%, 75%] | 50.0 [25.0, 75.0] |") in text
   assert "| scratch | train | damaged-ball | hrl | complete | 300,000 of 300,000 | 300k " \
          "[300k, 300k], 1 of 2 | never (0 of 2) |" in text
   assert "| late | train | - | - | not started | 0 | - | - | - | - |" in text
@@ -604,7 +604,9 @@ def test_report_of_hand_written_runs(tmp_path):
   assert "| moved | scratch | 0 | 100k | never | <= 0.33 | yes | 13.5 / 4.5 at 300k |" in text
   assert ("| **moved** | **scratch** | all | **sooner on 2 of 2** | | **median <= 0.50** | "
           "**1 of 2 seeds** | |") in text
-  assert "| 1 | 200k / 100% | 300k / 50% | 200k / 25% | - |" in text
+  assert moved["steps_to_80"]["reached"] == 1
+  assert ("| 1 | 200k / 300k, 100% (100) | 300k / never, 50% (50) | 200k / never, 25% (25) | - "
+          "|") in text
   assert "| moved | 9.0 [4.5, 13.5] | 10 [10, 10] | - | - | - |" in text  # HL fields unrecorded
   assert "| late | - | - | - | - | - |" in text
   assert ("| moved | 200 | 40 s (20%) | 60 s (30%) | 80 s (40%), 4 | 10 s (5%) | 10 s (5%) |"
@@ -652,7 +654,8 @@ def test_runs_of_other_seeds_under_other_roots_report_as_one_population(tmp_path
       (0, 100_000, None), (1, 200_000, 300_000), (2, 0, None)]
   text = open(out / "table.md").read()
   assert f"Runs in `{first}/rep, {second}/rep`" in text
-  assert "| 2 | 200k / 100% | never / 0% | 0 / 100% | - |" in text
+  assert ("| 2 | 200k / 200k, 100% (100) | never / never, 0% (0) | 0 / 100k, 100% (100) | - "
+          "|") in text
   _fake_run(os.path.join(second, "rep"), "late", "damaged-ball", (1,), [(0, 0, 0, 0)])
   _fake_run(os.path.join(first, "rep"), "late", "damaged-ball", (0, 1), [(0, 0, 0, 0)] * 2)
   run = lambda a: study.main(a, {"rep": REPORTED})
