@@ -305,6 +305,12 @@ USABLE = (COMPLETE, AS_IS)
 """The statuses of a source that its transfers may start from."""
 
 
+def trained_steps(summary: dict) -> int:
+  """The env steps per member a run's summary says it has trained (the fewest of its members
+  where it lists them per member)."""
+  return int(min(np.atleast_1d(summary.get("env_steps", 0))))
+
+
 def status(task: Task) -> str:
   """COMPLETE when the run's summary says complete at the task's steps and seeds (or more
   steps), NOT_STARTED when it has no run directory, AS_IS when it is an incomplete
@@ -313,8 +319,7 @@ def status(task: Task) -> str:
   if summary is None:
     return INCOMPLETE if os.path.isdir(task.run_dir) else NOT_STARTED
   seeds = summary.get("seeds", list(task.seeds)) == list(task.seeds)
-  if (summary.get("complete") and seeds
-      and min(np.atleast_1d(summary.get("env_steps", 0))) >= task.steps):
+  if summary.get("complete") and seeds and trained_steps(summary) >= task.steps:
     return COMPLETE
   as_is = seeds and os.path.exists(os.path.join(task.run_dir, TRANSFER_ONLY_FILE))
   return AS_IS if as_is else INCOMPLETE
@@ -509,7 +514,7 @@ def schedule(tasks: tuple[Task, ...], launch: Launch, jobs: int, budget: Budget,
       log(f"[{t.arm}] complete ({t.steps:,} env steps per member), skipped")
     elif state == AS_IS:
       calls.outcome[t.arm] = AS_IS
-      steps = min(np.atleast_1d((read_summary(t.run_dir) or {}).get("env_steps", 0)))
+      steps = trained_steps(read_summary(t.run_dir) or {})
       log(f"[{t.arm}] a transfer-only copy at {steps:,} of {t.steps:,} env steps per member: "
           f"it cannot train on, and the arms that transfer from it take it as it is")
     else:
